@@ -1,0 +1,211 @@
+r"""What MPC and LMPC share: affine dynamics over N steps, boxes, and soft track rows.
+
+Variables (blocks): ``x`` (N+1 states), ``u`` (N inputs), ``eta`` (N x 2 track slacks,
+one for the lateral and one for the normal hyperplane pair of each step). Rows: ``initial``
+(:math:`x_0 = x(t)`), ``dynamics`` (:math:`x_{k+1} - A x_k - B u_k = C`), ``state_box``
+(:math:`x_1 \dots x_N`), ``input_box``, and ``track`` for the predicted states
+:math:`x_1 \dots x_N`, each linearised about its own point by the caller.
+
+The track rows take one of two forms (:class:`TrackSlack`):
+
+``quadratic`` (the paper's eq. 1e/2e)
+    :math:`l_k \le F_k p_k + \eta_k \le u_k` with :math:`\eta_k` free and the cost
+    :math:`Q_\eta \lVert\eta_k\rVert^2`; one free slack shifts both sides of its pair.
+``exact``
+    :math:`F_k p_k + \eta_k \ge l_k`, :math:`F_k p_k - \eta_k \le u_k`, :math:`\eta_k \ge 0`
+    with the linear cost :math:`\rho \mathbf 1^\top \eta_k`: an exact penalty, so when
+    :math:`\rho` exceeds the rows' multipliers the slacks stay at zero whenever the rows
+    can hold. Four rows per step instead of two, and the slack bounds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formulations.qp import Block, LayoutBuilder, PatternBuilder
+
+TRACK_PAIRS = 2
+"""Hyperplane pairs per step: lateral (e_l) and normal (e_n)."""
+
+
+@dataclass(frozen=True)
+class AffineModel:
+    """Dynamics ``x+ = A x + B u + C`` and which states are the position."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    position: np.ndarray
+    """Indices of the three position components in the state."""
+
+    def __post_init__(self) -> None:
+        nx, nu = self.B.shape
+        if self.A.shape != (nx, nx):
+            raise ValueError(f"AffineModel.A has shape {self.A.shape}, expected {(nx, nx)}")
+        if self.C.shape != (nx,):
+            raise ValueError(f"AffineModel.C has shape {self.C.shape}, expected {(nx,)}")
+        if self.position.ndim != 1 or np.any((self.position < 0) | (self.position >= nx)):
+            raise ValueError(f"AffineModel.position must index the {nx} states")
+
+    @property
+    def nx(self) -> int:
+        """Number of states."""
+        return self.B.shape[0]
+
+    @property
+    def nu(self) -> int:
+        """Number of inputs."""
+        return self.B.shape[1]
+
+
+@dataclass(frozen=True)
+class Boxes:
+    """Constant bounds on every predicted state and every input."""
+
+    x_lo: np.ndarray
+    x_hi: np.ndarray
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+
+    def __post_init__(self) -> None:
+        for lo, hi, what in ((self.x_lo, self.x_hi, "x"), (self.u_lo, self.u_hi, "u")):
+            if lo.shape != hi.shape or np.any(lo > hi):
+                raise ValueError(f"Boxes.{what}_lo must not exceed {what}_hi, shapes equal")
+
+
+@dataclass(frozen=True)
+class TrackSlack:
+    """How the track rows are softened: ``quadratic`` (paper) or ``exact`` (linear)."""
+
+    kind: str
+    weight: float
+    """Q_eta for ``quadratic``; the linear penalty rho per metre for ``exact``."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("quadratic", "exact"):
+            raise ValueError(f"TrackSlack.kind must be 'quadratic' or 'exact', got {self.kind!r}")
+        if not (np.isfinite(self.weight) and self.weight >= 0):
+            raise ValueError(f"TrackSlack.weight must be finite and >= 0, got {self.weight}")
+
+    @property
+    def rows_per_step(self) -> int:
+        """Track rows per step."""
+        return TRACK_PAIRS if self.kind == "quadratic" else 2 * TRACK_PAIRS
+
+
+class Horizon:
+    """Adds the shared blocks to a layout and pattern, and writes their per-step values."""
+
+    def __init__(self, model: AffineModel, N: int, boxes: Boxes, slack: TrackSlack) -> None:
+        if N < 1:
+            raise ValueError(f"Horizon.N must be at least 1, got {N}")
+        if boxes.x_lo.shape != (model.nx,) or boxes.u_lo.shape != (model.nu,):
+            raise ValueError(f"Boxes must have {model.nx} state and {model.nu} input entries")
+        self.model, self.N, self.boxes, self.slack = model, N, boxes, slack
+
+    def add_blocks(self, layout: LayoutBuilder) -> None:
+        """Append the shared variable and row blocks."""
+        N, nx, nu = self.N, self.model.nx, self.model.nu
+        self.x = layout.variable("x", N + 1, nx)
+        self.u = layout.variable("u", N, nu)
+        self.eta = layout.variable("eta", N, TRACK_PAIRS)
+        self.initial = layout.rows("initial", 1, nx, "equality")
+        self.dynamics = layout.rows("dynamics", N, nx, "equality")
+        self.state_box = layout.rows("state_box", N, nx, "bounds")
+        self.input_box = layout.rows("input_box", N, nu, "bounds")
+        self.track = layout.rows("track", N, self.slack.rows_per_step)
+        self.slack_box: Block | None = None
+        if self.slack.kind == "exact":
+            self.slack_box = layout.rows("slack_box", N, TRACK_PAIRS, "bounds")
+
+    def add_entries(self, pattern: PatternBuilder) -> None:
+        """Add the shared structural entries of ``A``."""
+        xi, ui = self.x.index(), self.u.index()
+        pattern.add("initial", self.initial.index()[0], xi[0], 1.0)
+        dyn = self.dynamics.index()  # (N, nx)
+        pattern.add("dyn_next", dyn, xi[1:], 1.0)
+        rows, cols = np.nonzero(self.model.A)
+        pattern.add("dyn_A", dyn[:, rows], xi[:-1][:, cols], -self.model.A[rows, cols])
+        rows, cols = np.nonzero(self.model.B)
+        pattern.add("dyn_B", dyn[:, rows], ui[:, cols], -self.model.B[rows, cols])
+        pattern.add("state_box", self.state_box.index(), xi[1:], 1.0)
+        pattern.add("input_box", self.input_box.index(), ui, 1.0)
+        self._add_track_entries(pattern)
+
+    def _add_track_entries(self, pattern: PatternBuilder) -> None:
+        track = self.track.index()  # (N, rows_per_step)
+        pos = self.x.index()[1:, self.model.position]  # (N, 3)
+        eta = self.eta.index()  # (N, 2)
+        rows = track[:, :, None]
+        cols = np.tile(pos[:, None, :], (1, track.shape[1], 1))
+        pattern.add("track_normals", rows, cols, 0.0)
+        pairs = np.tile(eta, (1, track.shape[1] // TRACK_PAIRS))
+        signs = np.ones(track.shape[1])
+        if self.slack.kind == "exact":
+            signs[TRACK_PAIRS:] = -1.0
+            pattern.add("slack_box", self.slack_box.index(), eta, 1.0)  # type: ignore[union-attr]
+        pattern.add("track_slack", track, pairs, signs)
+
+    def constant_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
+        """Write the bounds that never change (dynamics, boxes, slack bounds)."""
+        self.dynamics.view(l)[:] = self.model.C
+        self.dynamics.view(u)[:] = self.model.C
+        self.state_box.view(l)[:] = self.boxes.x_lo
+        self.state_box.view(u)[:] = self.boxes.x_hi
+        self.input_box.view(l)[:] = self.boxes.u_lo
+        self.input_box.view(u)[:] = self.boxes.u_hi
+        if self.slack_box is not None:
+            self.slack_box.view(l)[:] = 0.0
+            self.slack_box.view(u)[:] = np.inf
+        if self.slack.kind == "exact":
+            self.track.view(l)[:, TRACK_PAIRS:] = -np.inf
+            self.track.view(u)[:, :TRACK_PAIRS] = np.inf
+
+    def slack_cost(self, P_diag: np.ndarray, q: np.ndarray) -> None:
+        """Write the slack costs into the diagonal of ``P`` and into ``q``."""
+        if self.slack.kind == "quadratic":
+            self.eta.view(P_diag)[:] = 2.0 * self.slack.weight
+        else:
+            self.eta.view(q)[:] = self.slack.weight
+
+    def write_step(
+        self, x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+        l: np.ndarray, u: np.ndarray, A_data: np.ndarray, positions: dict[str, np.ndarray],
+    ) -> None:
+        """Write one step's initial state and track hyperplanes.
+
+        ``normals`` is (N, 2, 3) and ``lower``/``upper`` (N, 2): the rows for the
+        predicted states x_1 ... x_N, in that order.
+        """
+        expected = (self.N, TRACK_PAIRS, 3)
+        if normals.shape != expected or lower.shape != expected[:2]:
+            raise ValueError(f"track normals must be {expected} and bounds {expected[:2]}, "
+                             f"got {normals.shape} and {lower.shape}")
+        self.initial.view(l)[0] = x0
+        self.initial.view(u)[0] = x0
+        track_l, track_u = self.track.view(l), self.track.view(u)
+        if self.slack.kind == "quadratic":
+            track_l[:] = lower
+            track_u[:] = upper
+            A_data[positions["track_normals"]] = normals
+        else:
+            track_l[:, :TRACK_PAIRS] = lower
+            track_u[:, TRACK_PAIRS:] = upper
+            A_data[positions["track_normals"]] = np.concatenate([normals, normals], axis=1)
+
+    def shift_primal(self, z: np.ndarray, out: np.ndarray) -> None:
+        """Shift the shared blocks of a solution one step forward into ``out``."""
+        for block in (self.x, self.u, self.eta):
+            src, dst = block.view(z), block.view(out)
+            dst[:-1] = src[1:]
+            dst[-1] = src[-1]
+        xs, us = self.x.view(out), self.u.view(z)
+        m = self.model
+        xs[-1] = m.A @ self.x.view(z)[-1] + m.B @ us[-1] + m.C
+
+    def shifted_row_blocks(self) -> list[Block]:
+        """Row blocks indexed by prediction step, whose duals shift with the solution."""
+        blocks = [self.dynamics, self.state_box, self.input_box, self.track]
+        return blocks + ([self.slack_box] if self.slack_box is not None else [])

@@ -1,0 +1,94 @@
+r"""LMPC with a sampled safe set, eqs. (2)-(5) of the paper.
+
+.. math::
+
+    \min \; \text{slack cost}(\eta) + \lVert\mu\rVert_{Q_\mu}^2 + Q_{SS}^\top \lambda
+    \quad \text{s.t.} \quad x_N = X_{SS}^\top \lambda + \mu,\;
+    \lambda \ge 0,\; \mathbf 1^\top\lambda = 1,
+
+with the horizon's dynamics, boxes and soft track rows, and Q = R = 0 as in the paper.
+Per step the safe set ``X_SS`` (K points) rewrites the terminal rows' ``A`` entries and
+its cost-to-go ``Q_SS`` rewrites ``q``. With Q = R = 0 the minimiser is not unique.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from formulations.horizon import Horizon
+from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate
+from formulations.receding import RecedingQP
+
+
+class LMPCFormulation(RecedingQP):
+    """Eq. (2): the terminal state in the convex hull of K safe-set points, plus slack."""
+
+    def __init__(self, horizon: Horizon, K: int, Q_mu: np.ndarray) -> None:
+        nx = horizon.model.nx
+        if K < 1:
+            raise ValueError(f"LMPCFormulation.K must be at least 1, got {K}")
+        if Q_mu.shape != (nx, nx) or np.count_nonzero(Q_mu - np.diag(np.diag(Q_mu))):
+            raise ValueError(f"LMPCFormulation.Q_mu must be a diagonal {(nx, nx)} matrix")
+        self.K, self.Q_mu = K, Q_mu
+        super().__init__(horizon)
+
+    def _add_blocks(self, layout: LayoutBuilder) -> None:
+        nx = self.horizon.model.nx
+        self.mu = layout.variable("mu", 1, nx)
+        self.lam = layout.variable("lambda", 1, self.K)
+        self.terminal = layout.rows("terminal", 1, nx, "equality")
+        self.simplex = layout.rows("simplex", 1, 1, "equality")
+        self.lambda_box = layout.rows("lambda_box", 1, self.K, "bounds")
+
+    def _add_entries(self, pattern: PatternBuilder) -> None:
+        rows = self.terminal.index()[0]
+        lam = self.lam.index()[0]
+        pattern.add("terminal_x", rows, self.horizon.x.index()[-1], 1.0)
+        pattern.add("terminal_mu", rows, self.mu.index()[0], -1.0)
+        pattern.add("safe_set", rows[None, :], lam[:, None], 0.0)  # (K, nx): -X_SS
+        pattern.add("simplex", self.simplex.index()[0], lam, 1.0)
+        pattern.add("lambda_box", self.lambda_box.index()[0], lam, 1.0)
+
+    def _changing_groups(self) -> list[str]:
+        return ["track_normals", "safe_set"]
+
+    def _constant_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
+        self.terminal.view(l)[:] = 0.0
+        self.terminal.view(u)[:] = 0.0
+        self.simplex.view(l)[:] = 1.0
+        self.simplex.view(u)[:] = 1.0
+        self.lambda_box.view(l)[:] = 0.0
+        self.lambda_box.view(u)[:] = np.inf
+
+    def _cost(self, q: np.ndarray) -> sp.csc_matrix:
+        diag = np.zeros(self.layout.n)
+        self.mu.view(diag)[:] = 2.0 * np.diag(self.Q_mu)
+        self.horizon.slack_cost(diag, q)
+        return self._diagonal_P(diag, [])
+
+    def update(
+        self, x0: np.ndarray, safe_set: np.ndarray, cost_to_go: np.ndarray,
+        normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    ) -> QPUpdate:
+        """Write one step: the state, the safe set (K, nx), its cost-to-go and the track."""
+        nx = self.horizon.model.nx
+        if safe_set.shape != (self.K, nx) or cost_to_go.shape != (self.K,):
+            raise ValueError(f"safe set must be {(self.K, nx)} with cost {(self.K,)}, "
+                             f"got {safe_set.shape} and {cost_to_go.shape}")
+        qp, h = self.qp, self.horizon
+        h.write_step(x0, normals, lower, upper, qp.l, qp.u, self._A_data, self._positions)
+        self._A_data[self._positions["safe_set"]] = -safe_set
+        self.lam.view(qp.q)[0] = cost_to_go
+        return self._emit()
+
+    def _shift_extra(self, z: np.ndarray, out: np.ndarray, advance: int) -> None:
+        lam = self.lam.view(z)[0]
+        shifted = np.zeros_like(lam)
+        keep = lam.size - abs(advance)
+        if keep > 0 and advance >= 0:
+            shifted[:keep] = lam[advance:]
+        elif keep > 0:
+            shifted[-advance:] = lam[:keep]
+        total = shifted.sum()
+        self.lam.view(out)[0] = shifted / total if total > 0 else np.full(lam.size, 1 / lam.size)

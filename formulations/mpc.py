@@ -1,0 +1,81 @@
+r"""MPC chasing a target point, eq. (1) of the paper.
+
+.. math::
+
+    \min \sum_{k=0}^{N-1} \lVert x_k - x_f\rVert_Q^2 + \lVert u_k - u_r\rVert_R^2
+    + \text{slack cost}(\eta) + \lVert\mu\rVert_{Q_\mu}^2 + \lVert x_N - x_f\rVert_P^2
+
+subject to the horizon's dynamics, boxes and soft track rows, and the terminal rows
+:math:`x_N - \mu = x_f`. Per step the target ``x_f`` changes ``q`` and the terminal rows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from formulations.horizon import Horizon
+from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate
+from formulations.receding import RecedingQP
+
+
+class MPCFormulation(RecedingQP):
+    """Eq. (1): quadratic tracking of ``x_f`` with an LQR terminal cost and slack ``mu``."""
+
+    def __init__(
+        self, horizon: Horizon, Q: np.ndarray, R: np.ndarray, u_ref: np.ndarray,
+        P_terminal: np.ndarray, Q_mu: np.ndarray,
+    ) -> None:
+        nx, nu = horizon.model.nx, horizon.model.nu
+        shapes = {"Q": (Q, (nx, nx)), "R": (R, (nu, nu)), "u_ref": (u_ref, (nu,)),
+                  "P_terminal": (P_terminal, (nx, nx)), "Q_mu": (Q_mu, (nx, nx))}
+        for name, (value, shape) in shapes.items():
+            if value.shape != shape:
+                raise ValueError(f"MPCFormulation.{name} has shape {value.shape}, expected {shape}")
+        for name in ("Q", "R", "Q_mu"):
+            if np.count_nonzero(shapes[name][0] - np.diag(np.diag(shapes[name][0]))):
+                raise ValueError(f"MPCFormulation.{name} must be diagonal")
+        self.Q, self.R, self.u_ref = Q, R, u_ref
+        self.P_terminal, self.Q_mu = (P_terminal + P_terminal.T) / 2, Q_mu
+        super().__init__(horizon)
+
+    def _add_blocks(self, layout: LayoutBuilder) -> None:
+        nx = self.horizon.model.nx
+        self.mu = layout.variable("mu", 1, nx)
+        self.terminal = layout.rows("terminal", 1, nx, "equality")
+
+    def _add_entries(self, pattern: PatternBuilder) -> None:
+        rows = self.terminal.index()[0]
+        pattern.add("terminal_x", rows, self.horizon.x.index()[-1], 1.0)
+        pattern.add("terminal_mu", rows, self.mu.index()[0], -1.0)
+
+    def _constant_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
+        pass  # the terminal rows take x_f each step
+
+    def _cost(self, q: np.ndarray) -> sp.csc_matrix:
+        h = self.horizon
+        diag = np.zeros(self.layout.n)
+        h.x.view(diag)[:-1] = 2.0 * np.diag(self.Q)
+        h.u.view(diag)[:] = 2.0 * np.diag(self.R)
+        self.mu.view(diag)[:] = 2.0 * np.diag(self.Q_mu)
+        h.slack_cost(diag, q)
+        h.u.view(q)[:] = -2.0 * self.R @ self.u_ref
+        terminal = Block("x_N", h.x.stop - h.model.nx, 1, h.model.nx)
+        return self._diagonal_P(diag, [(terminal, 2.0 * self.P_terminal)])
+
+    def update(
+        self, x0: np.ndarray, x_f: np.ndarray, normals: np.ndarray, lower: np.ndarray,
+        upper: np.ndarray,
+    ) -> QPUpdate:
+        """Write one step: the state, the target and the track hyperplanes."""
+        qp, h = self.qp, self.horizon
+        h.write_step(x0, normals, lower, upper, qp.l, qp.u, self._A_data, self._positions)
+        xq = h.x.view(qp.q)
+        xq[:-1] = -2.0 * self.Q @ x_f
+        xq[-1] = -2.0 * self.P_terminal @ x_f
+        self.terminal.view(qp.l)[0] = x_f
+        self.terminal.view(qp.u)[0] = x_f
+        return self._emit()
+
+    def _shift_extra(self, z: np.ndarray, out: np.ndarray, advance: int) -> None:
+        pass  # mu keeps its value

@@ -1,0 +1,101 @@
+"""The part of every receding-horizon QP that is not the horizon itself.
+
+:class:`RecedingQP` owns the fixed-pattern :class:`~formulations.qp.SparseQP`, the working
+copies of its changing values, and the warm-start shift. MPC and LMPC subclass it with
+their own terminal blocks, costs and per-step parameters.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from formulations.horizon import Horizon
+from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
+
+
+class RecedingQP:
+    """Base of the receding-horizon formulations: build once, then write values per step."""
+
+    def __init__(self, horizon: Horizon) -> None:
+        self.horizon = horizon
+        layout = LayoutBuilder()
+        horizon.add_blocks(layout)
+        self._add_blocks(layout)
+        self.layout = layout.build()
+        n, m = self.layout.n, self.layout.m
+        pattern = PatternBuilder((m, n))
+        horizon.add_entries(pattern)
+        self._add_entries(pattern)
+        A, self._positions = pattern.build()
+        changing = [self._positions[g].ravel() for g in self._changing_groups()]
+        A_changing = np.sort(np.concatenate(changing))
+        l, u, q = np.zeros(m), np.zeros(m), np.zeros(n)
+        horizon.constant_bounds(l, u)
+        self._constant_bounds(l, u)
+        P = self._cost(q)
+        self.qp = SparseQP(P, q, A, l, u, self.layout, A_changing)
+        self._A_data = A.data  # updates write straight into the QP's pattern
+
+    # --- what subclasses add -----------------------------------------------------
+    def _add_blocks(self, layout: LayoutBuilder) -> None:
+        raise NotImplementedError
+
+    def _add_entries(self, pattern: PatternBuilder) -> None:
+        raise NotImplementedError
+
+    def _changing_groups(self) -> list[str]:
+        return ["track_normals"]
+
+    def _constant_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _cost(self, q: np.ndarray) -> sp.csc_matrix:
+        raise NotImplementedError
+
+    def _shift_extra(self, z: np.ndarray, out: np.ndarray, advance: int) -> None:
+        raise NotImplementedError
+
+    # --- shared machinery ----------------------------------------------------------
+    def _diagonal_P(self, diag: np.ndarray, dense: list[tuple[Block, np.ndarray]]) -> sp.csc_matrix:
+        """Upper-triangular ``P`` from a diagonal and dense blocks (``2 x`` the weights)."""
+        n = self.layout.n
+        pattern = PatternBuilder((n, n))
+        covered = np.zeros(n, dtype=bool)
+        for i, (block, matrix) in enumerate(dense):
+            idx = block.index().ravel()
+            r, c = np.triu_indices(idx.size)
+            pattern.add(f"dense{i}", idx[r], idx[c], matrix[r, c])
+            covered[idx] = True
+        keep = np.flatnonzero((diag != 0) & ~covered)
+        pattern.add("diag", keep, keep, diag[keep])
+        return pattern.build()[0]
+
+    def _emit(self) -> QPUpdate:
+        """Copies of this step's vectors and changing ``A`` values (``self.qp`` is current)."""
+        qp = self.qp
+        return QPUpdate(qp.q.copy(), qp.l.copy(), qp.u.copy(), self._A_data[qp.A_changing])
+
+    def warm_start(self, z: np.ndarray, y: np.ndarray | None = None, advance: int = 0) -> WarmStart:
+        """The previous solution shifted one step; duals shifted likewise when given.
+
+        ``advance`` is how many points the LMPC safe set moved along the previous lap.
+        """
+        x = z.copy()
+        self.horizon.shift_primal(z, x)
+        self._shift_extra(z, x, advance)
+        if y is None:
+            return WarmStart(x, None)
+        y_new = y.copy()
+        for block in self.horizon.shifted_row_blocks():
+            src, dst = block.view(y), block.view(y_new)
+            dst[:-1] = src[1:]
+        return WarmStart(x, y_new)
+
+    def states(self, z: np.ndarray) -> np.ndarray:
+        """Planned states x_0 ... x_N of a solution, (N+1, nx)."""
+        return self.horizon.x.view(z)
+
+    def inputs(self, z: np.ndarray) -> np.ndarray:
+        """Planned inputs u_0 ... u_{N-1} of a solution, (N, nu)."""
+        return self.horizon.u.view(z)

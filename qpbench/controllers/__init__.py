@@ -1,0 +1,1 @@
+"""Controllers that fly the drone: LQR, and receding-horizon MPC and LMPC."""

@@ -1,0 +1,123 @@
+"""One receding-horizon controller for MPC and LMPC.
+
+Each step the controller asks its :class:`StepParameters` (MPC's target and tube, or
+LMPC's safe set and tube) to write the step's values into the formulation's QP, shifts
+the previous solution into a warm-start hint, lets the backend solve, checks the solution
+itself, and applies the first input. A failed solve (status not solved, or residuals
+outside the tolerance) falls back on the shifted previous plan; without one, the case
+stops. The controller times the backend call apart from its own work (the overhead).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from formulations.qp import QPUpdate
+from formulations.receding import RecedingQP
+from qpbench.errors import QPBenchError
+from qpbench.metrics import ResidualChecker, Residuals
+from qpbench.solvers import Backend, SolveResult, Status
+
+SOLVE_FIELDS = (
+    "step", "status", "ok", "iterations", "setup_ns", "update_ns", "solve_ns", "call_ns",
+    "overhead_ns", "solver_time_s", "objective", "primal_residual", "dual_residual",
+    "duality_gap", "primal_residual_rel", "dual_residual_rel", "duality_gap_rel",
+)
+"""Columns of the per-solve record."""
+
+
+class CaseStopped(QPBenchError):
+    """A solve failed before any plan existed to fall back on."""
+
+
+class StepParameters(Protocol):
+    """What differs between MPC and LMPC: the per-step values of their QPs."""
+
+    formulation: RecedingQP
+
+    def reset(self) -> None:
+        """Prepare for a lap from rest at the origin."""
+
+    def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
+        """Write this step's values; return the update and how far the safe set moved."""
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """When the harness accepts a solution: relative residuals within ``tol``."""
+
+    tol: float = 1e-3
+
+
+class RecedingController:
+    """Solve, check and apply the first input, one QP per step."""
+
+    def __init__(
+        self, params: StepParameters, backend: Backend, tolerance: Tolerance | None = None
+    ) -> None:
+        self.params = params
+        self.formulation = params.formulation
+        self.backend = backend
+        self.tolerance = tolerance or Tolerance()
+        self.checker = ResidualChecker(self.formulation.qp)
+        self.records: list[tuple] = []
+        self._x0 = self.formulation.horizon.x.view(np.arange(self.formulation.qp.n))[0]
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous plan (a lap starts from rest)."""
+        self.params.reset()
+        self._z: np.ndarray | None = None
+        self._y: np.ndarray | None = None
+        self._step = 0
+
+    @property
+    def plan(self) -> np.ndarray | None:
+        """The states of the plan applied at the last step, (N+1, nx)."""
+        return None if self._z is None else self.formulation.states(self._z)
+
+    def control(self, x: np.ndarray) -> np.ndarray:
+        """Solve this step's QP and return its first input."""
+        t0 = time.perf_counter_ns()
+        update, advance = self.params.write(x, self.plan)
+        hint = None
+        if self._z is not None:
+            hint = self.formulation.warm_start(self._z, self._y, advance)
+            hint.x[self._x0] = x
+        t1 = time.perf_counter_ns()
+        try:
+            result = self.backend.solve(update, hint)
+        except Exception as exc:  # a backend crash is one failed step, recorded as such
+            result = SolveResult(Status.ERROR, None, None, 0, message=f"{type(exc).__name__}: {exc}")
+        t2 = time.perf_counter_ns()
+        res = None if result.x is None else self.checker(result.x, result.y)
+        ok = result.status is Status.SOLVED and res is not None and res.within(self.tolerance.tol)
+        if ok:
+            self._z, self._y = result.x, result.y
+        elif hint is not None:
+            self._z, self._y = hint.x, hint.y
+        else:
+            raise CaseStopped(f"first solve failed ({result.message or result.status.value}) "
+                              "with no plan to fall back on")
+        u = self.formulation.inputs(self._z)[0].copy()
+        t3 = time.perf_counter_ns()
+        self.records.append(_record(self._step, result, res, ok, t2 - t1, t1 - t0 + t3 - t2))
+        self._step += 1
+        return u
+
+
+def _record(
+    step: int, r: SolveResult, res: Residuals | None, ok: bool, call_ns: int, overhead_ns: int
+) -> tuple:
+    """One row of :data:`SOLVE_FIELDS`."""
+    nan = float("nan")
+    solver_time = nan if r.solver_time_s is None else r.solver_time_s
+    accuracy = (nan,) * 7 if res is None else (
+        res.objective, res.primal, res.dual, res.gap, res.primal_rel, res.dual_rel, res.gap_rel
+    )
+    return (step, r.status.value, ok, r.iterations, r.setup_ns, r.update_ns, r.solve_ns,
+            call_ns, overhead_ns, solver_time, *accuracy)

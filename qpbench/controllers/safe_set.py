@@ -1,0 +1,87 @@
+r"""LMPC's safe set (eqs. 3-5) and its per-step parameters.
+
+The safe set of a step is ``K`` consecutive states of the previous lap, starting at the
+one nearest the drone's position (eq. 3, 4). Its cost-to-go is
+:math:`Q_{SS,j} = (T - j)\,\Delta t\,\gamma_{SS}` (eq. 5): the time the previous lap
+still needed to reach the finish from point j, scaled by :math:`\gamma_{SS}`. Points past
+the finish line (the lap's extension) keep decreasing, so they are negative, which keeps
+the gradient across the line. The track rows of the predicted states
+:math:`x_1 \dots x_N` are linearised about the safe-set points :math:`1 \dots N` (the
+paper's trust region of the safe set); those hyperplanes are computed once per lap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formulations.lmpc import LMPCFormulation
+from formulations.qp import QPUpdate
+from qpbench.drone import DT, POSITION
+from qpbench.waypoints import Tube, Waypoints
+
+GAMMA_SS = 1e4
+"""Weight of one second of lap time in the cost-to-go (NOTES)."""
+SEARCH_BACK, SEARCH_AHEAD = 10, 60
+"""How far the nearest-point search looks around the last nearest point."""
+
+
+@dataclass(frozen=True)
+class SafeSet:
+    """A lap's states with their cost-to-go and their tube hyperplanes."""
+
+    states: np.ndarray
+    cost_to_go: np.ndarray
+    tube: Tube
+    finish_step: int
+
+    @classmethod
+    def from_lap(
+        cls, states: np.ndarray, finish_step: int, waypoints: Waypoints,
+        gamma: float = GAMMA_SS, margin: float = 0.0,
+    ) -> SafeSet:
+        """Build from a lap's states (its extension past the finish included)."""
+        if finish_step >= len(states):
+            raise ValueError(f"SafeSet: finish step {finish_step} beyond {len(states)} states")
+        cost = (finish_step - np.arange(len(states))) * DT * gamma
+        coords = waypoints.project(states[:, POSITION])
+        return cls(states, cost, waypoints.tube(coords.index, margin), finish_step)
+
+    def __len__(self) -> int:
+        return len(self.states)
+
+
+class LMPCParameters:
+    """Safe set, cost-to-go and tube of eq. (2), per step."""
+
+    def __init__(self, formulation: LMPCFormulation, safe_set: SafeSet) -> None:
+        N, K = formulation.horizon.N, formulation.K
+        if len(safe_set) < max(K, N + 1):
+            raise ValueError(f"LMPCParameters: the safe set has {len(safe_set)} points, "
+                             f"fewer than K = {K} or N + 1 = {N + 1}")
+        self.formulation = formulation
+        self.safe_set = safe_set
+        self.N, self.K = N, K
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a lap at the safe set's first point."""
+        self.start = 0
+
+    def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
+        """Write x(t), the K safe-set points from the nearest, their cost and the tube."""
+        ss = self.safe_set
+        lo = max(self.start - SEARCH_BACK, 0)
+        hi = min(self.start + SEARCH_AHEAD, len(ss))
+        d = ss.states[lo:hi, POSITION] - x[POSITION]
+        nearest = lo + int(np.einsum("ij,ij->i", d, d).argmin())
+        start = min(nearest, len(ss) - max(self.K, self.N + 1))
+        advance, self.start = start - self.start, start
+        window = slice(start, start + self.K)
+        track = slice(start + 1, start + 1 + self.N)
+        update = self.formulation.update(
+            x, ss.states[window], ss.cost_to_go[window],
+            ss.tube.normals[track], ss.tube.lower[track], ss.tube.upper[track],
+        )
+        return update, advance

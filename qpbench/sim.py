@@ -1,0 +1,138 @@
+"""Closed-loop laps: plant steps, lap detection and the per-step log.
+
+The plant is the controller's own affine model (no mismatch, as in the paper). A lap
+starts at rest at the origin (s = 0, on the centreline) and is complete when the drone's
+unwrapped progress along the centreline reaches one track length, which is the NOTES
+rule: having passed the far half of the track, it crosses s = 0 again. Lap time is
+``steps x 0.05 s``. A lap may go on for ``extra_steps`` past the finish line so that its
+trajectory can serve as a safe set that reaches beyond the line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from qpbench.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel
+from qpbench.waypoints import Waypoints
+
+MAX_LAP_STEPS = 6000
+"""Steps (300 s) after which a lap that has not finished is ended as failed."""
+
+
+class Controller(Protocol):
+    """What the simulation needs of a controller."""
+
+    def reset(self) -> None:
+        """Prepare for a new lap from rest at the origin."""
+
+    def control(self, x: np.ndarray) -> np.ndarray:
+        """The input to apply in state ``x``."""
+
+
+@dataclass(frozen=True)
+class LapLog:
+    """Per-step record of one lap, the extension past the finish line included.
+
+    ``x`` has one row more than ``u``: the state after the last input. ``s``, ``e_l``,
+    ``e_n`` and ``inside`` are those of each state in ``x``; ``speed`` is the distance flown
+    in each step divided by 0.05 s.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    s: np.ndarray
+    e_l: np.ndarray
+    e_n: np.ndarray
+    speed: np.ndarray
+    inside: np.ndarray
+
+
+@dataclass(frozen=True)
+class LapResult:
+    """Outcome of one lap."""
+
+    completed: bool
+    steps: int
+    """Steps to the finish line (or steps flown, when not completed)."""
+    max_lateral_m: float
+    """Largest lateral excursion beyond the tube over the lap, m."""
+    max_vertical_m: float
+    """Largest vertical excursion beyond the tube over the lap, m."""
+    steps_outside: int
+    reason: str = ""
+    log: LapLog = field(repr=False, default=None)  # type: ignore[assignment]
+
+    @property
+    def lap_time_s(self) -> float:
+        """Lap time by the paper's convention, steps x 0.05 s."""
+        return self.steps * DT
+
+    @property
+    def time_outside_s(self) -> float:
+        """Time spent outside the tube, s."""
+        return self.steps_outside * DT
+
+    @property
+    def max_excursion_m(self) -> float:
+        """Largest excursion beyond the tube in either direction, m."""
+        return max(self.max_lateral_m, self.max_vertical_m)
+
+
+def fly_lap(
+    model: DroneModel,
+    waypoints: Waypoints,
+    controller: Controller,
+    extra_steps: int = 0,
+    max_steps: int = MAX_LAP_STEPS,
+) -> LapResult:
+    """Fly one lap from rest at the origin, then ``extra_steps`` beyond the finish."""
+    total = max_steps + extra_steps
+    xs = np.zeros((total + 1, N_STATES))
+    us = np.zeros((total, N_INPUTS))
+    coords = np.zeros((total + 1, 3))
+    length = waypoints.length
+    controller.reset()
+    progress, hint, finish = 0.0, 0, None
+    coords[0] = waypoints.project_one(xs[0, POSITION], 0)[:3]
+    k = 0
+    while k < total and (finish is None or k < finish + extra_steps):
+        if finish is None and k >= max_steps:
+            break
+        us[k] = controller.control(xs[k])
+        xs[k + 1] = model.step(xs[k], us[k])
+        s, e_l, e_n, hint = waypoints.project_one(xs[k + 1, POSITION], hint)
+        progress += (s - coords[k, 0] + length / 2) % length - length / 2
+        coords[k + 1] = (s, e_l, e_n)
+        k += 1
+        if finish is None and progress >= length:
+            finish = k
+    return _result(waypoints, xs[: k + 1], us[:k], coords[: k + 1], finish, k)
+
+
+def _result(
+    waypoints: Waypoints, xs: np.ndarray, us: np.ndarray, coords: np.ndarray,
+    finish: int | None, flown: int,
+) -> LapResult:
+    over = np.maximum(np.abs(coords[:, 1:]) - waypoints.bound, 0.0)
+    inside = ~np.any(over > 0, axis=1)
+    steps = finish if finish is not None else flown
+    lap = slice(0, steps + 1)
+    speed = np.linalg.norm(np.diff(xs[:, POSITION], axis=0), axis=1) / DT
+    log = LapLog(
+        t=np.arange(len(xs)) * DT, x=xs, u=us, s=coords[:, 0], e_l=coords[:, 1],
+        e_n=coords[:, 2], speed=speed, inside=inside,
+    )
+    reason = "" if finish is not None else f"no finish within {flown} steps"
+    return LapResult(
+        completed=finish is not None,
+        steps=steps,
+        max_lateral_m=float(over[lap, 0].max()),
+        max_vertical_m=float(over[lap, 1].max()),
+        steps_outside=int((~inside[lap]).sum()),
+        reason=reason,
+        log=log,
+    )

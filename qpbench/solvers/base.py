@@ -1,0 +1,191 @@
+"""What every backend is: capabilities, modes, accuracy profiles, results, the solve cycle.
+
+A backend solves a sequence of QPs that share one :class:`~formulations.qp.SparseQP`
+pattern. The harness hands it each step's :class:`~formulations.qp.QPUpdate` and a warm
+start hint; the backend honours its mode:
+
+``cold``
+    a fresh setup every step, no hint;
+``warm``
+    a fresh setup every step, started from the hint;
+``hot``
+    one persistent workspace, updated in place, started from the hint where the solver
+    takes one.
+
+Conversion of data happens before the clock starts; setup, update and solve are timed
+apart with ``perf_counter_ns``.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from formulations.qp import QPUpdate, SparseQP, WarmStart
+from qpbench.errors import ConfigError
+
+MODES = ("cold", "warm", "hot")
+PROFILES = ("default", "low", "mid", "high")
+PROFILE_TOL = {"default": None, "low": 1e-3, "mid": 1e-6, "high": 1e-9}
+"""Absolute tolerance of each accuracy profile (relative ones are set to 0);
+``default`` keeps the solver's own settings."""
+
+
+class Status(enum.Enum):
+    """Outcome of one solve, as the backend reports it (before the harness checks it)."""
+
+    SOLVED = "solved"
+    INACCURATE = "inaccurate"
+    MAX_ITER = "max_iter"
+    TIME_LIMIT = "time_limit"
+    PRIMAL_INFEASIBLE = "primal_infeasible"
+    DUAL_INFEASIBLE = "dual_infeasible"
+    NUMERICAL = "numerical"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What a backend can do; the harness reads these instead of solver names."""
+
+    sparse: bool = True
+    warm_primal: bool = False
+    warm_dual: bool = False
+    update: frozenset[str] = frozenset()
+    """Data a persistent workspace can take in place: any of q, l, u, A."""
+    time_limit: bool = False
+    duals: bool = True
+
+    @property
+    def modes(self) -> tuple[str, ...]:
+        """The modes this backend can honour."""
+        modes = ["cold"]
+        if self.warm_primal:
+            modes.append("warm")
+        if {"q", "l", "u", "A"} <= self.update:
+            modes.append("hot")
+        return tuple(modes)
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """One solve: the solution in canonical form and how long each part took."""
+
+    status: Status
+    x: np.ndarray | None
+    y: np.ndarray | None
+    """Row multipliers of ``l <= Az <= u``, positive where the upper bound is active."""
+    iterations: int
+    setup_ns: int = 0
+    update_ns: int = 0
+    solve_ns: int = 0
+    solver_time_s: float | None = None
+    """The solver's own timer, where it reports one."""
+    message: str = ""
+
+
+@dataclass
+class Backend(ABC):
+    """A solver used over a sequence of same-pattern QPs, in one mode and profile."""
+
+    name: ClassVar[str]
+    package: ClassVar[str]
+    """The distribution that provides the solver (what ``pip install`` takes)."""
+    extra: ClassVar[str]
+    """The qpbench extra that installs it."""
+    capabilities: ClassVar[Capabilities]
+
+    qp: SparseQP
+    mode: str = "hot"
+    profile: str = "default"
+    settings: dict[str, Any] = field(default_factory=dict)
+    _ready: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"unknown mode '{self.mode}' (choose from {', '.join(MODES)})")
+        if self.mode not in self.capabilities.modes:
+            raise ConfigError(f"{self.name} cannot run in mode '{self.mode}'")
+        if self.profile not in PROFILES:
+            raise ConfigError(
+                f"unknown profile '{self.profile}' (choose from {', '.join(PROFILES)})"
+            )
+        merged = {**self.profile_settings(self.profile), **self.settings}
+        self.check_settings(merged)
+        self.solver_settings = merged
+
+    @staticmethod
+    @abstractmethod
+    def version() -> str:
+        """The solver's version string."""
+
+    @classmethod
+    @abstractmethod
+    def profile_settings(cls, profile: str) -> dict[str, Any]:
+        """The solver settings that realise an accuracy profile."""
+
+    @classmethod
+    @abstractmethod
+    def check_settings(cls, settings: dict[str, Any]) -> None:
+        """Raise :class:`ConfigError` for a setting the solver does not know."""
+
+    @abstractmethod
+    def _setup(self) -> None:
+        """Build a fresh workspace from ``self.qp`` (whose values are current)."""
+
+    @abstractmethod
+    def _update(self, update: QPUpdate) -> None:
+        """Write an update into the persistent workspace."""
+
+    @abstractmethod
+    def _warm_start(self, hint: WarmStart) -> None:
+        """Give the workspace a starting point."""
+
+    @abstractmethod
+    def _solve(self) -> SolveResult:
+        """Solve with the current workspace (times other than solve are filled in later)."""
+
+    def solve(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
+        """Solve the next QP of the sequence, honouring the mode.
+
+        ``self.qp`` must already hold the update's values (a formulation writes them
+        there); a fresh setup reads it, a hot workspace takes ``update``.
+        """
+        setup_ns = update_ns = 0
+        if self.mode == "hot" and self._ready:
+            t0 = time.perf_counter_ns()
+            self._update(update)
+            update_ns = time.perf_counter_ns() - t0
+        else:
+            t0 = time.perf_counter_ns()
+            self._setup()
+            setup_ns = time.perf_counter_ns() - t0
+            self._ready = True
+        if hint is not None and self.mode != "cold" and self.capabilities.warm_primal:
+            t0 = time.perf_counter_ns()
+            self._warm_start(hint)
+            update_ns += time.perf_counter_ns() - t0
+        result = self._solve()
+        return SolveResult(
+            result.status, result.x, result.y, result.iterations, setup_ns, update_ns,
+            result.solve_ns, result.solver_time_s, result.message,
+        )
+
+
+def timed(fn: Any, *args: Any, **kwargs: Any) -> tuple[Any, int]:
+    """Call ``fn`` and return its value and the elapsed ``perf_counter_ns``."""
+    t0 = time.perf_counter_ns()
+    value = fn(*args, **kwargs)
+    return value, time.perf_counter_ns() - t0
+
+
+def reject_unknown(name: str, settings: dict[str, Any], known: set[str]) -> None:
+    """Raise :class:`ConfigError` naming the first unknown setting."""
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise ConfigError(f"{name}: unknown setting(s) {', '.join(unknown)}")

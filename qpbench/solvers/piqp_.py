@@ -1,0 +1,100 @@
+"""PIQP: a proximal interior-point solver with a persistent sparse workspace."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import piqp
+
+from formulations.qp import QPUpdate, WarmStart
+from formulations.split import Split
+from qpbench.solvers.base import (
+    PROFILE_TOL,
+    Backend,
+    Capabilities,
+    SolveResult,
+    Status,
+    reject_unknown,
+    timed,
+)
+
+_STATUS = {
+    "PIQP_SOLVED": Status.SOLVED,
+    "PIQP_MAX_ITER_REACHED": Status.MAX_ITER,
+    "PIQP_PRIMAL_INFEASIBLE": Status.PRIMAL_INFEASIBLE,
+    "PIQP_DUAL_INFEASIBLE": Status.DUAL_INFEASIBLE,
+    "PIQP_NUMERICS": Status.NUMERICAL,
+    "PIQP_UNSOLVED": Status.ERROR,
+    "PIQP_INVALID_SETTINGS": Status.ERROR,
+}
+
+
+class PIQPBackend(Backend):
+    """PIQP's ``SparseSolver``: ``setup`` once, then ``update`` of vectors and matrices.
+
+    PIQP has no warm start (an interior-point method starts from its own point), so it
+    runs ``cold`` and ``hot`` only.
+    """
+
+    name: ClassVar[str] = "piqp"
+    package: ClassVar[str] = "piqp"
+    extra: ClassVar[str] = ""
+    capabilities: ClassVar[Capabilities] = Capabilities(update=frozenset("qluA"))
+
+    @staticmethod
+    def version() -> str:
+        """PIQP's version."""
+        return str(piqp.__version__)
+
+    @classmethod
+    def profile_settings(cls, profile: str) -> dict[str, Any]:
+        """Absolute tolerances with relative ones at 0; ``default`` keeps PIQP's."""
+        tol = PROFILE_TOL[profile]
+        base: dict[str, Any] = {"verbose": False, "compute_timings": True}
+        if tol is None:
+            return base
+        return {**base, "eps_abs": tol, "eps_rel": 0.0, "eps_duality_gap_abs": tol,
+                "eps_duality_gap_rel": 0.0}
+
+    @classmethod
+    def check_settings(cls, settings: dict[str, Any]) -> None:
+        """Reject settings PIQP does not have."""
+        known = {a for a in dir(piqp.SparseSolver().settings) if not a.startswith("_")}
+        reject_unknown(cls.name, settings, known)
+
+    def _setup(self) -> None:
+        if not hasattr(self, "_split"):
+            self._split = Split(self.qp)
+        s = self._split.split(self.qp)
+        self._s = s
+        solver = piqp.SparseSolver()
+        for key, value in self.solver_settings.items():
+            setattr(solver.settings, key, value)
+        solver.setup(s.P, s.q, s.A_eq, s.b, s.G, s.h_l, s.h_u, s.x_l, s.x_u)
+        self._solver = solver
+
+    def _update(self, update: QPUpdate) -> None:
+        s = self._s
+        self._split.refresh(self.qp, s)
+        self._solver.update(c=s.q, A=s.A_eq, b=s.b, G=s.G, h_l=s.h_l, h_u=s.h_u,
+                            x_l=s.x_l, x_u=s.x_u)
+
+    def _warm_start(self, hint: WarmStart) -> None:  # pragma: no cover - no warm start
+        raise NotImplementedError
+
+    def _solve(self) -> SolveResult:
+        status, ns = timed(self._solver.solve)
+        result = self._solver.result
+        mapped = _STATUS.get(str(status).split(".")[-1], Status.ERROR)
+        ok = mapped in (Status.SOLVED, Status.MAX_ITER)
+        x = y = None
+        if ok:
+            x = np.array(result.x)
+            y = self._split.duals_to_canonical(
+                np.array(result.y), np.array(result.z_u) - np.array(result.z_l),
+                np.array(result.z_bu) - np.array(result.z_bl), self.qp.m,
+            )
+        info = result.info
+        return SolveResult(mapped, x, y, int(info.iter), solve_ns=ns,
+                           solver_time_s=float(info.run_time), message=str(status))

@@ -1,0 +1,199 @@
+r"""The waypoint table, the projection ``p -> (s, e_l, e_n)`` and the tube hyperplanes.
+
+Appendix B of the paper: a table of waypoints :math:`[s_j, p_j, A_{track,j}]` along the
+centreline; a point is projected by finding its nearest waypoint and expressing
+:math:`p - p_j` in that waypoint's frame. Two refinements keep this fast and exact:
+
+* the nearest waypoint is searched in a short window around a hint (the last known
+  waypoint), with a k-d tree as the fallback when there is no hint or the window's
+  minimum sits on its edge, so no query scans the whole table;
+* on an arc the local coordinates are corrected by the arc's curvature (a closed form),
+  so the inverse is exact inside a segment, not just to the waypoint spacing.
+
+The tube about waypoint *j* is two double-sided hyperplanes,
+
+.. math::
+
+    e_{l,j}^\top p_j - b_l \le e_{l,j}^\top p \le e_{l,j}^\top p_j + b_l, \qquad
+    e_{n,j}^\top p_j - b_n \le e_{n,j}^\top p \le e_{n,j}^\top p_j + b_n .
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy.spatial import cKDTree
+
+from qpbench.geometry import Centreline, frames
+from qpbench.track import Track
+
+WAYPOINTS = 5000
+"""Waypoints along the centreline (NOTES: about 0.13 m apart on the paper track)."""
+WINDOW = 24
+"""Waypoints searched on either side of a hint before falling back to the k-d tree."""
+
+
+@dataclass(frozen=True)
+class TrackCoords:
+    """Track coordinates of points: path length, lateral and normal deviation."""
+
+    s: np.ndarray
+    e_l: np.ndarray
+    e_n: np.ndarray
+    index: np.ndarray
+    """The nearest waypoint of each point."""
+
+
+@dataclass(frozen=True)
+class Tube:
+    r"""Linearised tube constraints ``lower <= normals @ p <= upper`` for each point.
+
+    ``normals`` has shape (n, 2, 3): row 0 is :math:`e_l`, row 1 is :math:`e_n`.
+    """
+
+    normals: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+class Waypoints:
+    """The waypoint table of a track, with projection and linearisation."""
+
+    def __init__(self, track: Track, count: int = WAYPOINTS, window: int = WINDOW) -> None:
+        if count < 4 * window + 2:
+            raise ValueError(f"Waypoints.count must be at least {4 * window + 2}, got {count}")
+        self.track = track
+        self.centreline = Centreline(track)
+        self.length = self.centreline.length
+        self.count = count
+        self.window = window
+        self.spacing = self.length / count
+        self.s = np.arange(count) * self.spacing
+        self.p, self.theta, self.phi = self.centreline.evaluate(self.s)
+        self.frame = frames(self.theta, self.phi)
+        self.frame_t = np.ascontiguousarray(np.swapaxes(self.frame, 1, 2))
+        self.kappa_l, self.kappa_n = self.centreline.curvature(self.s)
+        self.bound = np.array([track.half_width, track.half_height])
+        self._tree = cKDTree(self.p)
+        padded = np.concatenate([self.p[-window:], self.p, self.p[:window]])
+        self._padded = padded
+        windows = sliding_window_view(padded, 2 * window + 1, axis=0)[:count]
+        self._windows = np.ascontiguousarray(np.swapaxes(windows, 1, 2))  # (count, 2w+1, 3)
+        self._offsets = np.einsum("nij,nj->ni", self.frame_t[:, 1:, :], self.p)
+        seg = self.centreline.segment_index(self.s)
+        starts = self.centreline.segment_starts
+        ends = np.append(starts[1:], self.length)
+        self._seg_lo, self._seg_hi = starts[seg], ends[seg]
+        self._first_after = np.searchsorted(seg, seg, side="right") % count
+        self._last_before = (np.searchsorted(seg, seg, side="left") - 1) % count
+
+    # nearest waypoint -------------------------------------------------------------
+    def nearest(self, points: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
+        """Index of the nearest waypoint of each point, shape (n,)."""
+        points = np.atleast_2d(points)
+        if hint is None:
+            return self._tree.query(points)[1]
+        hint = np.broadcast_to(np.asarray(hint, dtype=np.intp) % self.count, (len(points),))
+        diff = self._windows[hint] - points[:, None, :]  # (n, 2w+1, 3)
+        d2 = np.einsum("nwk,nwk->nw", diff, diff)
+        j = d2.argmin(axis=1)
+        index = (hint + j - self.window) % self.count
+        edge = (j == 0) | (j == 2 * self.window)
+        if edge.any():
+            index[edge] = self._tree.query(points[edge])[1]
+        return index
+
+    def nearest_one(self, point: np.ndarray, hint: int) -> int:
+        """Nearest waypoint of one point, searched around ``hint``."""
+        h = hint % self.count
+        win = self._padded[h : h + 2 * self.window + 1]
+        d = win - point
+        j = int(np.einsum("ij,ij->i", d, d).argmin())
+        if j == 0 or j == 2 * self.window:
+            return int(self._tree.query(point)[1])
+        return (h + j - self.window) % self.count
+
+    # projection ----------------------------------------------------------------------
+    def project(self, points: np.ndarray, hint: np.ndarray | None = None) -> TrackCoords:
+        """Track coordinates of points (n, 3), exact inside a segment."""
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        i = self.nearest(points, hint)
+        foot, b, c = self._local(points, i)
+        past, before = foot > self._seg_hi[i], foot < self._seg_lo[i]
+        if past.any() or before.any():  # the foot lies in the neighbouring segment
+            j = np.where(past, self._first_after[i], np.where(before, self._last_before[i], i))
+            foot, b, c = self._local(points, j)
+        return TrackCoords(np.mod(foot, self.length), b, c, i)
+
+    def _local(
+        self, points: np.ndarray, i: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        local = np.einsum("nij,nj->ni", self.frame_t[i], points - self.p[i])
+        da, b, c = _bend(local[:, 0], local[:, 1], local[:, 2], self.kappa_l[i], self.kappa_n[i])
+        return self.s[i] + da, b, c
+
+    def project_one(self, point: np.ndarray, hint: int) -> tuple[float, float, float, int]:
+        """Track coordinates ``(s, e_l, e_n, index)`` of one point, searched around ``hint``."""
+        i = self.nearest_one(point, hint)
+        foot, b, c = self._local_one(point, i)
+        if foot > self._seg_hi[i]:
+            foot, b, c = self._local_one(point, int(self._first_after[i]))
+        elif foot < self._seg_lo[i]:
+            foot, b, c = self._local_one(point, int(self._last_before[i]))
+        return foot % self.length, b, c, i
+
+    def _local_one(self, point: np.ndarray, i: int) -> tuple[float, float, float]:
+        a, b, c = (self.frame_t[i] @ (point - self.p[i])).tolist()
+        da, b, c = _bend_one(a, b, c, float(self.kappa_l[i]), float(self.kappa_n[i]))
+        return float(self.s[i]) + da, b, c
+
+    # tube --------------------------------------------------------------------------
+    def tube(self, index: np.ndarray, margin: float = 0.0) -> Tube:
+        """The tube hyperplanes at waypoints ``index`` (Appendix B), ``margin`` m inside."""
+        index = np.atleast_1d(index)
+        centre = self._offsets[index]
+        half = self.bound - margin
+        return Tube(self.frame_t[index, 1:, :], centre - half, centre + half)
+
+    def linearise(self, points: np.ndarray, hint: np.ndarray | None = None) -> Tube:
+        """The tube hyperplanes about the nearest waypoints of points (n, 3)."""
+        return self.tube(self.nearest(points, hint))
+
+    def excursion(self, coords: TrackCoords) -> np.ndarray:
+        """How far each point lies beyond the tube, laterally and vertically (n, 2), m."""
+        dev = np.abs(np.stack([coords.e_l, coords.e_n], axis=-1))
+        return np.maximum(dev - self.bound, 0.0)
+
+    def inside(self, points: np.ndarray) -> np.ndarray:
+        """Whether each point lies inside the true tube."""
+        return ~np.any(self.excursion(self.project(points)) > 0, axis=-1)
+
+
+def _bend(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, kl: np.ndarray, kn: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local waypoint coordinates to arc coordinates, by the arc's closed form."""
+    k = np.where(kl != 0, kl, kn)
+    off = np.where(kl != 0, b, c)
+    safe = np.where(k == 0, 1.0, k)
+    ka = np.abs(safe)
+    arc = np.arctan2(a * ka, 1.0 - off * safe) / ka
+    radial = (1.0 - np.hypot(1.0 - off * safe, a * safe)) / safe
+    curved = k != 0
+    da = np.where(curved, arc, a)
+    b = np.where(curved & (kl != 0), radial, b)
+    c = np.where(curved & (kl == 0), radial, c)
+    return da, b, c
+
+
+def _bend_one(a: float, b: float, c: float, kl: float, kn: float) -> tuple[float, float, float]:
+    """Scalar form of :func:`_bend` for the per-step hot path."""
+    if kl == 0.0 and kn == 0.0:
+        return a, b, c
+    k, off = (kl, b) if kl != 0.0 else (kn, c)
+    arc = math.atan2(a * abs(k), 1.0 - off * k) / abs(k)
+    radial = (1.0 - math.hypot(1.0 - off * k, a * k)) / k
+    return (arc, radial, c) if kl != 0.0 else (arc, b, radial)

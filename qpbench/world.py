@@ -1,0 +1,99 @@
+"""The paper's world, built once per track: model, waypoints, LQR gain, LQR lap.
+
+Also the QP formulations of MPC and LMPC with the paper's settings (NOTES) for both
+forms of the track constraints, so every case of an experiment is built the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from formulations.horizon import AffineModel, Boxes, Horizon, TrackSlack
+from formulations.lmpc import LMPCFormulation
+from formulations.mpc import MPCFormulation
+from qpbench.controllers.lqr import AffineGain, LQRController, affine_lqr
+from qpbench.drone import INPUT_BOUND, N_INPUTS, N_STATES, POSITION, STATE_BOUND, DroneModel
+from qpbench.errors import ConfigError
+from qpbench.sim import LapResult, fly_lap
+from qpbench.track import Track
+from qpbench.waypoints import Waypoints
+
+HORIZON = 30
+SAFE_SET_POINTS = 60
+Q_ETA = 1e4
+"""Quadratic track-slack weight of the paper form, per step."""
+Q_MU_LMPC = 1e6
+Q_MU_MPC = 1.0
+EXACT_PENALTY = 1e6
+"""Linear track-slack weight of the safe form, per metre: far above the track rows'
+multipliers (a metre of corner cut is worth well under 100 s of lap time, 1e6)."""
+SAFE_MARGIN_M = 0.05
+"""How far inside the true tube the safe form's hyperplanes sit."""
+CONSTRAINTS = ("paper", "safe")
+
+
+@dataclass(frozen=True)
+class ConstraintForm:
+    """How the track rows are softened and placed."""
+
+    name: str
+    slack: TrackSlack
+    margin: float
+
+    @classmethod
+    def named(cls, name: str) -> ConstraintForm:
+        """``paper``: quadratic slack, true tube; ``safe``: exact penalty, tightened tube."""
+        if name == "paper":
+            return cls(name, TrackSlack("quadratic", Q_ETA), 0.0)
+        if name == "safe":
+            return cls(name, TrackSlack("exact", EXACT_PENALTY), SAFE_MARGIN_M)
+        raise ConfigError(f"unknown constraints '{name}' (choose from {', '.join(CONSTRAINTS)})")
+
+
+class World:
+    """Everything the cases of one track share."""
+
+    def __init__(self, track: Track, horizon: int = HORIZON, safe_set_points: int = SAFE_SET_POINTS):
+        if horizon < 1:
+            raise ConfigError(f"horizon N must be at least 1, got {horizon}")
+        if safe_set_points < 1:
+            raise ConfigError(f"K_SS must be at least 1, got {safe_set_points}")
+        self.track = track
+        self.model = DroneModel.paper()
+        self.waypoints = Waypoints(track)
+        self.N, self.K = horizon, safe_set_points
+        self.affine = AffineModel(self.model.A, self.model.B, self.model.C, POSITION)
+        self.boxes = Boxes(-STATE_BOUND, STATE_BOUND, -INPUT_BOUND, INPUT_BOUND)
+
+    @cached_property
+    def gain(self) -> AffineGain:
+        """The LQR gain with Q = I10, R = I3."""
+        return affine_lqr(self.model, np.eye(N_STATES), np.eye(N_INPUTS))
+
+    def lqr_controller(self) -> LQRController:
+        """The paper's LQR chasing its hopping target."""
+        return LQRController(self.model, self.waypoints, self.gain)
+
+    @cached_property
+    def lqr_lap(self) -> LapResult:
+        """The LQR lap, flown on past the finish for a full safe set."""
+        return fly_lap(self.model, self.waypoints, self.lqr_controller(),
+                       extra_steps=self.K + self.N)
+
+    def horizon(self, form: ConstraintForm) -> Horizon:
+        """The shared horizon with this form's track rows."""
+        return Horizon(self.affine, self.N, self.boxes, form.slack)
+
+    def mpc(self, form: ConstraintForm) -> MPCFormulation:
+        """Eq. (1) with Q = I, R = I around hover, P from the Riccati solution, Q_mu = I."""
+        return MPCFormulation(
+            self.horizon(form), np.eye(N_STATES), np.eye(N_INPUTS), self.model.hover_input,
+            self.gain.P, Q_MU_MPC * np.eye(N_STATES),
+        )
+
+    def lmpc(self, form: ConstraintForm) -> LMPCFormulation:
+        """Eq. (2) with Q = R = 0 and Q_mu = 1e6 I."""
+        return LMPCFormulation(self.horizon(form), self.K, Q_MU_LMPC * np.eye(N_STATES))
