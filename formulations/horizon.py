@@ -46,8 +46,9 @@ class AffineModel:
             raise ValueError(f"AffineModel.A has shape {self.A.shape}, expected {(nx, nx)}")
         if self.C.shape != (nx,):
             raise ValueError(f"AffineModel.C has shape {self.C.shape}, expected {(nx,)}")
-        if self.position.ndim != 1 or np.any((self.position < 0) | (self.position >= nx)):
-            raise ValueError(f"AffineModel.position must index the {nx} states")
+        if self.position.shape != (3,) or np.any((self.position < 0) | (self.position >= nx)):
+            raise ValueError(f"AffineModel.position must be 3 indices into the {nx} states, "
+                             f"got {self.position}")
 
     @property
     def nx(self) -> int:

@@ -152,7 +152,9 @@ class PatternBuilder:
         matrix = sp.csc_matrix((vals[order], r.astype(np.int32), indptr), shape=self.shape)
         position = np.empty_like(order)
         position[order] = np.arange(order.size)
-        groups = {name: position[a:b].reshape(shape) for name, (a, b, shape) in self._groups.items()}
+        groups = {
+            name: position[a:b].reshape(shape) for name, (a, b, shape) in self._groups.items()
+        }
         return matrix, groups
 
 

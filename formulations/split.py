@@ -115,7 +115,7 @@ class QpsolversProblem:
 
 
 def to_qpsolvers(split: Split, qp: SparseQP) -> tuple[QpsolversProblem, np.ndarray, np.ndarray]:
-    """qpsolvers' form of ``qp``; also which general rows became the upper and lower parts.
+    """Qpsolvers' form of ``qp``; also which general rows became the upper and lower parts.
 
     ``G`` stacks the general rows with a finite upper bound, then the negated rows with a
     finite lower bound.

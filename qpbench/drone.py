@@ -76,6 +76,7 @@ class DroneModel:
     ----------
     A, B, C
         Dynamics matrices, shapes (10, 10), (10, 3) and (10,).
+
     """
 
     A: np.ndarray = field(repr=False)

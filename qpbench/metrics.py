@@ -46,31 +46,41 @@ NO_DUALS = float("nan")
 
 
 class ResidualChecker:
-    """Computes :class:`Residuals` for a QP's current values, with matrices prepared once."""
+    """Computes :class:`Residuals` for a QP's current values.
+
+    The products use the matrices' fixed patterns directly (``bincount`` over the
+    entries), which reads the current ``A.data`` and costs no new matrix per check.
+    """
 
     def __init__(self, qp: SparseQP) -> None:
         self.qp = qp
-        self._P_full = qp.P_full().tocsr()
+        P = qp.P_full().tocoo()
+        self._P = (P.row, P.col, P.data)
+        A = qp.A
+        self._A_cols = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
+        self._l_finite = np.flatnonzero(np.isfinite(qp.l))
+        self._u_finite = np.flatnonzero(np.isfinite(qp.u))
 
     def __call__(self, z: np.ndarray, y: np.ndarray | None) -> Residuals:
         """Residuals of primal ``z`` and duals ``y`` (``None`` when the solver gave none)."""
         qp = self.qp
-        A = qp.A
-        Az = A @ z
-        r_p = float(np.max(np.maximum(Az - qp.u, 0.0) + np.maximum(qp.l - Az, 0.0), initial=0.0))
-        bounds = np.concatenate([qp.l[np.isfinite(qp.l)], qp.u[np.isfinite(qp.u)]])
-        scale_p = max(1.0, float(np.max(np.abs(Az), initial=0.0)),
-                      float(np.max(np.abs(bounds), initial=0.0)))
-        Pz = self._P_full @ z
-        objective = float(0.5 * z @ Pz + qp.q @ z)
+        A, (p_row, p_col, p_val) = qp.A, self._P
+        n, m = qp.n, qp.m
+        Az = np.bincount(A.indices, weights=A.data * z[self._A_cols], minlength=m)
+        r_p = max(float(np.maximum(Az - qp.u, qp.l - Az).max()), 0.0)
+        l_fin, u_fin = qp.l[self._l_finite], qp.u[self._u_finite]
+        scale_p = max(1.0, _inf(Az), _inf(l_fin), _inf(u_fin))
+        Pz = np.bincount(p_row, weights=p_val * z[p_col], minlength=n)
+        objective = 0.5 * float(z @ Pz) + float(qp.q @ z)
         if y is None:
             return Residuals(r_p, NO_DUALS, NO_DUALS, r_p / scale_p, NO_DUALS, NO_DUALS, objective)
-        Aty = A.T @ y
+        Aty = np.bincount(self._A_cols, weights=A.data * y[A.indices], minlength=n)
         r_d = float(np.max(np.abs(Pz + qp.q + Aty), initial=0.0))
         scale_d = max(1.0, _inf(Pz), _inf(Aty), _inf(qp.q))
-        y_plus, y_minus = np.maximum(y, 0.0), np.maximum(-y, 0.0)
-        gap = float(z @ Pz + qp.q @ z + _dot(qp.u, y_plus) - _dot(qp.l, y_minus))
-        scale_g = max(1.0, abs(float(z @ Pz)), abs(float(qp.q @ z)))
+        zPz, qz = float(z @ Pz), float(qp.q @ z)
+        y_u, y_l = y[self._u_finite], y[self._l_finite]
+        gap = zPz + qz + float(u_fin @ np.maximum(y_u, 0.0)) + float(l_fin @ np.minimum(y_l, 0.0))
+        scale_g = max(1.0, abs(zPz), abs(qz))
         return Residuals(
             r_p, r_d, abs(gap), r_p / scale_p, r_d / scale_d, abs(gap) / scale_g, objective
         )
@@ -78,8 +88,3 @@ class ResidualChecker:
 
 def _inf(v: np.ndarray) -> float:
     return float(np.max(np.abs(v), initial=0.0))
-
-
-def _dot(bound: np.ndarray, mult: np.ndarray) -> float:
-    finite = np.isfinite(bound)
-    return float(bound[finite] @ mult[finite])

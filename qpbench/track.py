@@ -44,6 +44,7 @@ class Segment:
         ``vertical``), negative curving right (or down).
     vertical
         Whether the arc curves up/down instead of left/right.
+
     """
 
     length: float
@@ -115,6 +116,7 @@ def load_track(name_or_path: str | Path) -> Track:
     ------
     TrackError
         With a one-line message naming the file, the segment and the rule broken.
+
     """
     text, label = _read_track_text(str(name_or_path))
     try:

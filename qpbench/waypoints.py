@@ -91,8 +91,15 @@ class Waypoints:
         self._last_before = (np.searchsorted(seg, seg, side="left") - 1) % count
 
     # nearest waypoint -------------------------------------------------------------
-    def nearest(self, points: np.ndarray, hint: np.ndarray | None = None) -> np.ndarray:
-        """Index of the nearest waypoint of each point, shape (n,)."""
+    def nearest(
+        self, points: np.ndarray, hint: np.ndarray | None = None, local: bool = False
+    ) -> np.ndarray:
+        """Index of the nearest waypoint of each point, shape (n,).
+
+        With a hint, the search looks ``window`` waypoints either side of it; when the
+        window's minimum sits on its edge the k-d tree decides, unless ``local`` asks to
+        stay on the hint's branch of the track (the edge is then taken as it is).
+        """
         points = np.atleast_2d(points)
         if hint is None:
             return self._tree.query(points)[1]
@@ -102,7 +109,7 @@ class Waypoints:
         j = d2.argmin(axis=1)
         index = (hint + j - self.window) % self.count
         edge = (j == 0) | (j == 2 * self.window)
-        if edge.any():
+        if not local and edge.any():
             index[edge] = self._tree.query(points[edge])[1]
         return index
 

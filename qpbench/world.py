@@ -56,7 +56,9 @@ class ConstraintForm:
 class World:
     """Everything the cases of one track share."""
 
-    def __init__(self, track: Track, horizon: int = HORIZON, safe_set_points: int = SAFE_SET_POINTS):
+    def __init__(
+        self, track: Track, horizon: int = HORIZON, safe_set_points: int = SAFE_SET_POINTS
+    ) -> None:
         if horizon < 1:
             raise ConfigError(f"horizon N must be at least 1, got {horizon}")
         if safe_set_points < 1:

@@ -55,6 +55,7 @@ def affine_lqr(
     ------
     QPBenchError
         If the recursion has not converged to ``tol`` within ``max_iter`` iterations.
+
     """
     n, m = model.B.shape
     if Q.shape != (n, n) or R.shape != (m, m):

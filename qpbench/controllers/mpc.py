@@ -23,6 +23,39 @@ MPC_LEAD_M = 30.0
 """How far ahead of the drone the MPC target sits, along the centreline (m)."""
 
 
+class PlanTube:
+    """Track rows linearised about the previous plan, shifted one step.
+
+    Row k (for the predicted state x_k) is the tube at the waypoint nearest the previous
+    plan's state x_{k+1}, the last one repeated; that is where the new plan's x_k will
+    nearly be, so the hyperplanes are tangent where they are used.
+    """
+
+    def __init__(self, waypoints: Waypoints, N: int, margin: float = 0.0) -> None:
+        self.waypoints, self.N, self.margin = waypoints, N, margin
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the waypoint hints (a lap starts)."""
+        self._hint = np.zeros(self.N, dtype=np.intp)
+
+    def about(self, plan: np.ndarray) -> Tube:
+        """The tube rows for the predicted states, from the previous plan (N+1, nx)."""
+        points = np.concatenate([plan[2:, POSITION], plan[-1:, POSITION]])
+        return self.at(points)
+
+    def at(self, points: np.ndarray, index: np.ndarray | None = None) -> Tube:
+        """The tube rows about points (N, 3), or about their known waypoints ``index``.
+
+        The search stays near the last step's waypoints, so a plan point never snaps to
+        another branch of the track where the track passes close to itself.
+        """
+        if index is None:
+            index = self.waypoints.nearest(points, self._hint, local=True)
+        self._hint = index
+        return self.waypoints.tube(index, self.margin)
+
+
 class MPCParameters:
     """Target and tube of eq. (1), per step."""
 
@@ -35,13 +68,13 @@ class MPCParameters:
         self.formulation = formulation
         self.waypoints = waypoints
         self.lead = lead
-        self.margin = margin
         self.N = formulation.horizon.N
+        self.tube = PlanTube(waypoints, self.N, margin)
         self.reset()
 
     def reset(self) -> None:
         """Start a lap: the drone is at s = 0."""
-        self._hint = np.zeros(self.N, dtype=np.intp)
+        self.tube.reset()
         self._drone_hint = 0
 
     def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
@@ -51,13 +84,9 @@ class MPCParameters:
         x_f = np.zeros(N_STATES)
         x_f[POSITION] = wp.centreline.evaluate(np.array([s + self.lead]))[0][0]
         if plan is None:
-            points = np.broadcast_to(x[POSITION], (self.N, 3))
+            tube = self.tube.at(np.broadcast_to(x[POSITION], (self.N, 3)))
         else:
-            points = np.concatenate([plan[2:, POSITION], plan[-1:, POSITION]])
-        index = wp.nearest(points, self._hint)
-        self._hint = index
-        tube = wp.tube(index, self.margin)
+            tube = self.tube.about(plan)
         return self.formulation.update(x, x_f, tube.normals, tube.lower, tube.upper), 0
 
 
-__all__ = ["MPCParameters", "Tube"]

@@ -92,7 +92,8 @@ class RecedingController:
         try:
             result = self.backend.solve(update, hint)
         except Exception as exc:  # a backend crash is one failed step, recorded as such
-            result = SolveResult(Status.ERROR, None, None, 0, message=f"{type(exc).__name__}: {exc}")
+            message = f"{type(exc).__name__}: {exc}"
+            result = SolveResult(Status.ERROR, None, None, 0, message=message)
         t2 = time.perf_counter_ns()
         res = None if result.x is None else self.checker(result.x, result.y)
         ok = result.status is Status.SOLVED and res is not None and res.within(self.tolerance.tol)

@@ -34,6 +34,8 @@ class SafeSet:
     states: np.ndarray
     cost_to_go: np.ndarray
     tube: Tube
+    index: np.ndarray
+    """The nearest waypoint of each state."""
     finish_step: int
 
     @classmethod
@@ -46,7 +48,7 @@ class SafeSet:
             raise ValueError(f"SafeSet: finish step {finish_step} beyond {len(states)} states")
         cost = (finish_step - np.arange(len(states))) * DT * gamma
         coords = waypoints.project(states[:, POSITION])
-        return cls(states, cost, waypoints.tube(coords.index, margin), finish_step)
+        return cls(states, cost, waypoints.tube(coords.index, margin), coords.index, finish_step)
 
     def __len__(self) -> int:
         return len(self.states)

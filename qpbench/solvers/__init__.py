@@ -53,6 +53,7 @@ def backend_class(name: str) -> type[Backend]:
         For a name qpbench does not know.
     SolverNotAvailable
         When the solver's package is not installed (the message says how to install it).
+
     """
     info = _KNOWN.get(name)
     if info is None:

@@ -1,0 +1,1 @@
+"""Tracks bundled with qpbench, as TOML files."""

@@ -1,0 +1,89 @@
+"""Harness overhead per closed-loop LMPC step, and the whole experiment's wall time.
+
+Overhead is everything in a step except the backend call: gathering the safe set and the
+tube, writing the QP's values, shifting the warm start, checking the solution's residuals
+(the controller's part), plus the plant step and the lap-progress projection (the
+simulation's part). Run as ``python benchmarks/bench_overhead.py [--solver piqp] [--laps 3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from qpbench.controllers.receding import SOLVE_FIELDS, RecedingController
+from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+from qpbench.sim import fly_lap
+from qpbench.solvers import make_backend
+from qpbench.track import load_track
+from qpbench.world import ConstraintForm, World
+
+
+class StepTimer:
+    """Wraps a controller to time each whole simulation step from outside."""
+
+    def __init__(self, controller: RecedingController) -> None:
+        self.controller = controller
+        self.marks: list[int] = []
+
+    def reset(self) -> None:
+        self.controller.reset()
+
+    def control(self, x: np.ndarray) -> np.ndarray:
+        self.marks.append(time.perf_counter_ns())
+        return self.controller.control(x)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--solver", default="piqp")
+    parser.add_argument("--constraints", default="paper")
+    parser.add_argument("--laps", type=int, default=3)
+    args = parser.parse_args()
+    world = World(load_track("paper"))
+    form = ConstraintForm.named(args.constraints)
+    formulation = world.lmpc(form)
+    backend = make_backend(args.solver, formulation.qp)
+    previous = world.lqr_lap
+    ctrl_ovh, sim_ovh, solve = [], [], []
+    call = SOLVE_FIELDS.index("call_ns")
+    over = SOLVE_FIELDS.index("overhead_ns")
+    with threadpool_limits(1):
+        for _ in range(args.laps):
+            safe_set = SafeSet.from_lap(previous.log.x, previous.steps, world.waypoints,
+                                        margin=form.margin)
+            controller = RecedingController(LMPCParameters(formulation, safe_set), backend)
+            timer = StepTimer(controller)
+            previous = fly_lap(world.model, world.waypoints, timer, extra_steps=world.K + world.N)
+            steps = np.diff(np.array(timer.marks))
+            rec = controller.records
+            calls = np.array([r[call] for r in rec[:-1]])
+            ctrl = np.array([r[over] for r in rec[:-1]])
+            ctrl_ovh.append(ctrl)
+            sim_ovh.append(steps - calls - ctrl)
+            solve.append(calls)
+    ctrl, sim, calls = (np.concatenate(a) / 1e3 for a in (ctrl_ovh, sim_ovh, solve))
+    total = ctrl + sim
+    print(f"LMPC, {args.solver}, {args.constraints} constraints, {args.laps} laps, "
+          f"{total.size} steps (threads pinned to 1)")
+    print(f"{'part':32s} {'median us':>10s} {'p99 us':>10s}")
+    parts = (("controller (params, hint, check)", ctrl), ("simulation (plant, progress)", sim),
+             ("harness overhead, total", total), ("backend call", calls))
+    for name, v in parts:
+        print(f"{name:32s} {np.median(v):10.1f} {np.percentile(v, 99):10.1f}")
+    print("target: harness overhead at most 50 us median")
+
+    t0 = time.perf_counter()
+    from qpbench.experiment import Case, RunOptions, run_case
+    for controller_name in ("mpc", "lmpc"):
+        run_case(world, Case(controller_name, args.solver, "hot", "default", "paper",
+                             args.constraints), RunOptions(laps=30))
+    print(f"whole experiment (LQR, MPC, 30 LMPC laps) with {args.solver}: "
+          f"{time.perf_counter() - t0:.1f} s wall time")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,186 @@
+"""The ``qpbench`` command: thin argparse subcommands over the library.
+
+``qpbench [run] ...`` runs the paper's experiment; ``qpbench list`` shows the backends.
+Bad input gets one line on stderr and exit code 2; nothing here prompts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from qpbench import __version__
+from qpbench.controllers.receding import SOLVE_FIELDS
+from qpbench.errors import QPBenchError
+from qpbench.experiment import CONTROLLERS, LAPS, RunOptions, plan_cases, run_case
+from qpbench.results import ResultsWriter, metadata
+from qpbench.solvers import MODES, PROFILES, available, backend_class, known
+from qpbench.track import load_track
+from qpbench.world import CONSTRAINTS, World
+
+SUBCOMMANDS = ("run", "list")
+log = logging.getLogger("qpbench")
+
+
+class UsageError(QPBenchError):
+    """Bad command-line input."""
+
+
+def _choices(text: str, allowed: tuple[str, ...] | list[str], what: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise UsageError(f"--{what} needs at least one value")
+    for item in items:
+        if item not in allowed:
+            raise UsageError(f"unknown {what[:-1]} '{item}' (choose from {', '.join(allowed)})")
+    return list(dict.fromkeys(items))
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _setting_value(text: str) -> Any:
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for kind in (int, float):
+        try:
+            value = kind(text)
+        except ValueError:
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            raise UsageError(f"--set value must be finite, got '{text}'")
+        return value
+    return text
+
+
+def _settings(pairs: list[str]) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        solver, dot, name = key.partition(".")
+        if not sep or not dot or not solver or not name:
+            raise UsageError(f"--set takes SOLVER.SETTING=VALUE, got '{pair}'")
+        if solver not in known():
+            raise UsageError(f"--set names unknown solver '{solver}'")
+        out.setdefault(solver, {})[name] = _setting_value(value)
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = argparse.ArgumentParser(prog="qpbench", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"qpbench {__version__}")
+    sub = parser.add_subparsers(dest="command")
+    run = sub.add_parser("run", help="run the paper's experiment (the default subcommand)")
+    run.add_argument("--solvers", default="osqp", help="comma-separated backends (default osqp)")
+    run.add_argument("--controllers", default=",".join(CONTROLLERS),
+                     help="lqr, mpc, lmpc (default all three)")
+    run.add_argument("--track", default="paper", help="a bundled track name or a TOML file")
+    run.add_argument("--laps", type=_positive_int, default=LAPS, help="LMPC laps (default 30)")
+    run.add_argument("--modes", default="hot", help=f"of {', '.join(MODES)} (default hot)")
+    run.add_argument("--profiles", default="default", help=f"of {', '.join(PROFILES)}")
+    run.add_argument("--constraints", default="safe",
+                     help="track constraint form(s): paper, safe (default safe)")
+    run.add_argument("--set", action="append", default=[], metavar="SOLVER.KEY=VALUE",
+                     help="a solver setting, repeatable")
+    run.add_argument("--out", type=Path, default=Path("qpbench-results"),
+                     help="output directory (default ./qpbench-results)")
+    run.add_argument("-q", "--quiet", action="store_true", help="only the final summary")
+    sub.add_parser("list", help="backends known, installed, versions and capabilities")
+    return parser
+
+
+def _run(args: argparse.Namespace, argv: list[str]) -> int:
+    controllers = _choices(args.controllers, CONTROLLERS, "controllers")
+    solvers = _choices(args.solvers, known(), "solvers")
+    modes = _choices(args.modes, MODES, "modes")
+    profiles = _choices(args.profiles, PROFILES, "profiles")
+    forms = _choices(args.constraints, CONSTRAINTS, "constraints")
+    settings = _settings(args.set)
+    track = load_track(args.track)
+    needs_solver = any(c != "lqr" for c in controllers)
+    versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
+    for name, values in settings.items():
+        backend_class(name).check_settings(values)
+    world = World(track)
+    cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
+                       track.name)
+    writer = ResultsWriter(args.out, metadata(["qpbench", *argv], versions), SOLVE_FIELDS)
+    options = RunOptions(laps=args.laps, settings=settings)
+    for case in cases:
+        run = run_case(world, case, options, on_lap=None if args.quiet else _progress)
+        writer.add(run.entry, run.rows, run.traces)
+        print(_case_line(run.entry))
+    print(f"wrote {writer.results_path}, {args.out / 'solves.csv'} and {args.out / 'laps.npz'}")
+    return 0
+
+
+def _progress(case: Any, lap: Any, number: int) -> None:
+    log.info("%s lap %d: %.2f s, %.3f m outside", case.id, number, lap.lap_time_s,
+             lap.max_excursion_m)
+
+
+def _case_line(entry: dict[str, Any]) -> str:
+    laps = entry["laps"]
+    times = ", ".join(f"{lap['lap_time_s']:.2f}" for lap in laps[-3:])
+    worst = max((lap["max_track_violation_m"] for lap in laps), default=0.0)
+    head = f"{entry['id']}: {entry['status']}"
+    if entry["error"]:
+        head += f" ({entry['error']})"
+    if not laps:
+        return head
+    more = f"last laps {times} s" if len(laps) > 1 else f"lap time {laps[0]['lap_time_s']:.2f} s"
+    solves = entry["solves"]
+    tail = ""
+    if solves["count"]:
+        tail = (f"; {solves['count']} solves, {solves['failed']} failed, median "
+                f"{solves['solve_ms']['median']:.2f} ms")
+    return f"{head}; {len(laps)} lap(s), {more}, at most {worst:.3f} m outside the tube{tail}"
+
+
+def _list() -> int:
+    installed = set(available())
+    for name in known():
+        cls = backend_class(name) if name in installed else None
+        if cls is None:
+            print(f"{name:10s} not installed")
+            continue
+        caps = cls.capabilities
+        warm = "primal+dual" if caps.warm_dual else "primal" if caps.warm_primal else "no"
+        print(f"{name:10s} {cls.version():10s} modes={','.join(caps.modes)} warm_start={warm} "
+              f"update={''.join(sorted(caps.update)) or '-'} duals={'yes' if caps.duals else 'no'}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``qpbench`` command."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or (argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help", "--version")):
+        argv = ["run", *argv]
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    try:
+        return _list() if args.command == "list" else _run(args, argv)
+    except QPBenchError as exc:
+        print(f"qpbench: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("qpbench: interrupted; finished cases are saved", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,200 @@
+"""Cases (controller x solver x mode x profile x constraints, on one track) and their runs.
+
+An LQR case flies one lap. An MPC case flies one lap with its backend. An LMPC case
+starts from the LQR lap as its safe set and flies ``laps`` laps, each from rest at the
+origin, each lap's closed-loop trajectory (with its extension past the finish line)
+becoming the next lap's safe set. Failures inside a case become its recorded status;
+they never stop the other cases.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from qpbench.controllers.mpc import MPCParameters
+from qpbench.controllers.receding import SOLVE_FIELDS, CaseStopped, RecedingController
+from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+from qpbench.drone import INPUT_BOUND
+from qpbench.errors import QPBenchError
+from qpbench.sim import LapResult, fly_lap
+from qpbench.solvers import make_backend
+from qpbench.stats import summary
+from qpbench.world import ConstraintForm, World
+
+log = logging.getLogger(__name__)
+
+CONTROLLERS = ("lqr", "mpc", "lmpc")
+LAPS = 30
+
+
+@dataclass(frozen=True)
+class Case:
+    """One combination to run."""
+
+    controller: str
+    solver: str | None
+    mode: str | None
+    profile: str | None
+    track: str
+    constraints: str | None
+
+    @property
+    def id(self) -> str:
+        """A short unique name, used as a key in the tables."""
+        parts = [self.controller, self.solver, self.mode, self.profile, self.constraints]
+        return "/".join(p for p in parts if p)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Experiment-wide settings."""
+
+    laps: int = LAPS
+    settings: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Per-solver settings (``--set osqp.max_iter=20000``)."""
+
+
+def plan_cases(
+    controllers: list[str], solvers: list[str], modes: list[str], profiles: list[str],
+    constraints: list[str], track: str,
+) -> list[Case]:
+    """Every case the options ask for; LQR once, the others per solver setting."""
+    cases = []
+    for controller in controllers:
+        if controller == "lqr":
+            cases.append(Case("lqr", None, None, None, track, None))
+            continue
+        for form in constraints:
+            for solver in solvers:
+                for mode in modes:
+                    cases.extend(
+                        Case(controller, solver, mode, profile, track, form)
+                        for profile in profiles
+                    )
+    return cases
+
+
+@dataclass
+class CaseRun:
+    """What a finished case leaves: its results entry, solve rows and lap traces."""
+
+    entry: dict[str, Any]
+    rows: list[tuple]
+    traces: dict[str, np.ndarray]
+
+
+def run_case(
+    world: World, case: Case, options: RunOptions,
+    on_lap: Callable[[Case, LapResult, int], None] | None = None,
+) -> CaseRun:
+    """Run one case to its end, whatever happens inside it."""
+    laps: list[tuple[LapResult, list[tuple]]] = []
+    status, error = "ok", None
+    try:
+        for lap in _fly(world, case, options):
+            laps.append(lap)
+            if on_lap is not None:
+                on_lap(case, lap[0], len(laps))
+            if not lap[0].completed:
+                status, error = "failed", f"lap {len(laps)}: {lap[0].reason}"
+                break
+    except CaseStopped as exc:
+        status, error = "failed", f"lap {len(laps) + 1}: {exc}"
+    except QPBenchError as exc:
+        status, error = "failed", str(exc)
+    except Exception as exc:  # the harness boundary: a crash becomes a result
+        log.exception("case %s crashed", case.id)
+        status, error = "crashed", f"{type(exc).__name__}: {exc}"
+    return _collect(case, laps, status, error)
+
+
+def _fly(world: World, case: Case, options: RunOptions):  # type: ignore[no-untyped-def]
+    """Yield (lap result, solve records) for each lap of the case."""
+    if case.controller == "lqr":
+        yield world.lqr_lap, []
+        return
+    form = ConstraintForm.named(case.constraints or "safe")
+    formulation = world.mpc(form) if case.controller == "mpc" else world.lmpc(form)
+    backend = make_backend(
+        case.solver or "", formulation.qp, mode=case.mode or "hot",
+        profile=case.profile or "default", settings=options.settings.get(case.solver or "", {}),
+    )
+    if case.controller == "mpc":
+        params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
+        controller = RecedingController(params, backend)
+        yield fly_lap(world.model, world.waypoints, controller), controller.records
+        return
+    previous = world.lqr_lap
+    extra = world.K + world.N
+    for _ in range(options.laps):
+        safe_set = SafeSet.from_lap(previous.log.x, previous.steps, world.waypoints,
+                                    margin=form.margin)
+        controller = RecedingController(LMPCParameters(formulation, safe_set), backend)  # type: ignore[arg-type]
+        previous = fly_lap(world.model, world.waypoints, controller, extra_steps=extra)
+        yield previous, controller.records
+
+
+def _lap_entry(number: int, lap: LapResult, records: list[tuple]) -> dict[str, Any]:
+    in_lap = [r for r in records if r[0] < lap.steps]
+    u = lap.log.u[: lap.steps]
+    over_u = np.maximum(np.abs(u) - INPUT_BOUND, 0.0).max(initial=0.0)
+    return {
+        "lap": number,
+        "completed": lap.completed,
+        "lap_time_s": round(lap.lap_time_s, 10),
+        "steps": lap.steps,
+        "max_track_violation_m": lap.max_excursion_m,
+        "max_lateral_violation_m": lap.max_lateral_m,
+        "max_vertical_violation_m": lap.max_vertical_m,
+        "time_outside_s": lap.time_outside_s,
+        "steps_outside": lap.steps_outside,
+        "max_input_violation": float(over_u),
+        "solves": len(in_lap),
+        "solver_failures": sum(1 for r in in_lap if not r[2]),
+        "solves_outside_tolerance": sum(1 for r in in_lap if r[1] == "solved" and not r[2]),
+        "reason": lap.reason,
+    }
+
+
+def _collect(
+    case: Case, laps: list[tuple[LapResult, list[tuple]]], status: str, error: str | None
+) -> CaseRun:
+    entries, rows, traces = [], [], {}
+    head = (case.id, case.controller, case.solver, case.mode, case.profile, case.constraints)
+    for number, (lap, records) in enumerate(laps, start=1):
+        entries.append(_lap_entry(number, lap, records))
+        rows.extend((*head, number, *r) for r in records)
+        n = lap.steps + 1
+        for name in ("s", "e_l", "e_n"):
+            traces[f"{case.id}/lap{number}/{name}"] = getattr(lap.log, name)[:n]
+        traces[f"{case.id}/lap{number}/speed"] = lap.log.speed[: lap.steps]
+        traces[f"{case.id}/lap{number}/position"] = lap.log.x[:n][:, [0, 4, 8]]
+    entry = {**asdict(case), "id": case.id, "status": status, "error": error, "laps": entries,
+             "solves": _solve_summary(rows)}
+    return CaseRun(entry, rows, traces)
+
+
+def _solve_summary(rows: list[tuple]) -> dict[str, Any]:
+    offset = 7  # the case columns and the lap number come first
+    col = {name: offset + i for i, name in enumerate(SOLVE_FIELDS)}
+
+    def values(name: str, scale: float = 1.0) -> np.ndarray:
+        return np.array([r[col[name]] for r in rows], dtype=float) * scale
+
+    return {
+        "count": len(rows),
+        "failed": int(sum(1 for r in rows if not r[col["ok"]])),
+        "solve_ms": summary(values("solve_ns", 1e-6)),
+        "setup_ms": summary(values("setup_ns", 1e-6)),
+        "update_ms": summary(values("update_ns", 1e-6)),
+        "overhead_ms": summary(values("overhead_ns", 1e-6)),
+        "iterations": summary(values("iterations")),
+        "primal_residual": summary(values("primal_residual")),
+        "dual_residual": summary(values("dual_residual")),
+        "duality_gap": summary(values("duality_gap")),
+    }

@@ -1,0 +1,130 @@
+"""Results files: ``results.json`` (format "qpbench-results", version 1) and its tables.
+
+``results.json`` holds the run's metadata and one entry per case; the per-solve rows go to
+``solves.csv`` beside it, and the laps' per-step traces (path length, deviations, speed)
+to ``laps.npz``. Every write goes through a temporary file and a rename, so a reader never
+sees half a file and a crash never loses what was already written.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import io
+import json
+import os
+import platform
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qpbench import __version__
+from qpbench.errors import QPBenchError
+
+FORMAT = "qpbench-results"
+VERSION = 1
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def cpu_model() -> str:
+    """The CPU model as Linux names it, else what :mod:`platform` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def metadata(command: list[str], solver_versions: dict[str, str]) -> dict[str, Any]:
+    """Run metadata: versions, machine, command, start time."""
+    return {
+        "qpbench_version": __version__,
+        "python": sys.version.split()[0],
+        "machine": {
+            "cpu": cpu_model(), "cores": os.cpu_count(), "system": platform.system(),
+            "release": platform.release(), "arch": platform.machine(),
+        },
+        "numpy": np.__version__,
+        "solver_versions": solver_versions,
+        "command": command,
+        "start_time": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+class ResultsWriter:
+    """Writes a run's files as its cases finish."""
+
+    def __init__(self, out: Path, meta: dict[str, Any], solve_fields: tuple[str, ...]) -> None:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise QPBenchError(f"cannot create output directory '{out}': {exc}") from exc
+        self.out = out
+        self.meta = meta
+        self.cases: list[dict[str, Any]] = []
+        self.columns = ("case", "controller", "solver", "mode", "profile", "constraints",
+                        "lap", *solve_fields)
+        self._csv = io.StringIO()
+        csv.writer(self._csv).writerow(self.columns)
+        self._traces: dict[str, np.ndarray] = {}
+
+    @property
+    def results_path(self) -> Path:
+        """Where ``results.json`` goes."""
+        return self.out / "results.json"
+
+    def add(self, case: dict[str, Any], rows: list[tuple], traces: dict[str, np.ndarray]) -> None:
+        """Add a finished case with its per-solve rows and lap traces, and save all."""
+        self.cases.append(case)
+        writer = csv.writer(self._csv)
+        writer.writerows(rows)
+        self._traces.update(traces)
+        self.save()
+
+    def save(self) -> None:
+        """Write every file anew (atomically)."""
+        doc = {"format": FORMAT, "version": VERSION, "meta": self.meta, "cases": self.cases}
+        text = json.dumps(doc, indent=1, allow_nan=False, default=_plain)
+        atomic_write(self.out / "solves.csv", self._csv.getvalue().encode())
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **self._traces)
+        atomic_write(self.out / "laps.npz", buf.getvalue())
+        atomic_write(self.results_path, text.encode())
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def load_results(path: Path) -> dict[str, Any]:
+    """Read and check a ``results.json`` (a file or the directory holding one)."""
+    path = path / "results.json" if path.is_dir() else path
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise QPBenchError(f"cannot read results '{path}': {exc.strerror or exc}") from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise QPBenchError(f"results '{path}' is not valid JSON (truncated or corrupt?)") from exc
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise QPBenchError(f"'{path}' is not a qpbench results file")
+    if doc.get("version") != VERSION:
+        raise QPBenchError(
+            f"results '{path}' has format version {doc.get('version')!r}; "
+            f"this qpbench reads version {VERSION}"
+        )
+    return doc

@@ -1,0 +1,88 @@
+import json
+
+import pytest
+
+from qpbench.cli import main
+from qpbench.errors import QPBenchError
+from qpbench.results import FORMAT, VERSION, load_results
+
+
+def test_lqr_run_writes_the_results_contract(tmp_path, capsys):
+    assert main(["--controllers", "lqr", "--out", str(tmp_path), "-q"]) == 0
+    out = capsys.readouterr().out
+    assert "lap time 130.35 s" in out
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["format"] == FORMAT and doc["version"] == VERSION
+    assert {"qpbench_version", "python", "machine", "solver_versions", "command",
+            "start_time"} <= set(doc["meta"])
+    (case,) = doc["cases"]
+    assert case["controller"] == "lqr" and case["solver"] is None
+    assert case["status"] == "ok" and case["error"] is None
+    (lap,) = case["laps"]
+    assert lap["lap_time_s"] == pytest.approx(130.35, rel=0.03)
+    assert lap["max_track_violation_m"] <= 0.5
+    assert {"lap", "lap_time_s", "steps", "max_track_violation_m", "solver_failures"} <= set(lap)
+    for key in ("count", "failed", "solve_ms", "setup_ms", "overhead_ms", "iterations",
+                "primal_residual", "dual_residual", "duality_gap"):
+        assert key in case["solves"]
+    assert (tmp_path / "solves.csv").exists() and (tmp_path / "laps.npz").exists()
+
+
+def test_short_lmpc_run_records_every_lap_and_solve(tmp_path):
+    args = ["--solvers", "piqp", "--controllers", "lmpc", "--laps", "1", "--constraints",
+            "paper", "--out", str(tmp_path), "-q"]
+    assert main(args) == 0
+    doc = load_results(tmp_path)
+    case = doc["cases"][-1]
+    assert case["controller"] == "lmpc" and case["solver"] == "piqp"
+    assert case["status"] == "ok"
+    (lap,) = case["laps"]
+    assert 50.0 < lap["lap_time_s"] < 60.0  # NOTES: 56.4 s for an exact solve
+    rows = (tmp_path / "solves.csv").read_text().splitlines()
+    assert len(rows) - 1 == case["solves"]["count"] > lap["steps"]
+    assert case["solves"]["solve_ms"]["median"] > 0
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--solvers", "nope"], "unknown solver 'nope'"),
+        (["--controllers", "pid"], "unknown controller 'pid'"),
+        (["--modes", "lukewarm"], "unknown mode 'lukewarm'"),
+        (["--profiles", "ultra"], "unknown profile 'ultra'"),
+        (["--constraints", "loose"], "unknown constraint 'loose'"),
+        (["--track", "no/such/file.toml"], "no such file"),
+        (["--set", "osqp.bogus=1"], "unknown setting(s) bogus"),
+        (["--set", "osqp.eps_abs=nan"], "must be finite"),
+        (["--set", "nonsense"], "SOLVER.SETTING=VALUE"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
+    assert main([*args, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+
+
+def test_laps_zero_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--laps", "0"])
+    assert exc.value.code == 2
+    assert "must be at least 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [("{", "not valid JSON"), ('{"format": "other"}', "not a qpbench results file"),
+     ('{"format": "qpbench-results", "version": 99}', "format version 99")],
+)
+def test_load_results_rejects_bad_files(tmp_path, content, message):
+    path = tmp_path / "results.json"
+    path.write_text(content)
+    with pytest.raises(QPBenchError, match=message):
+        load_results(path)
+
+
+def test_list_shows_installed_backends(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "osqp" in out and "piqp" in out and "modes=" in out
