@@ -132,7 +132,7 @@ def _fly(world: World, case: Case, options: RunOptions):  # type: ignore[no-unty
     previous = world.lqr_lap
     extra = world.K + world.N
     for _ in range(options.laps):
-        safe_set = SafeSet.from_lap(previous.log.x, previous.steps, world.waypoints,
+        safe_set = SafeSet.from_lap(previous.log.x, previous.log.u, previous.steps, world.waypoints,
                                     margin=form.margin)
         controller = RecedingController(LMPCParameters(formulation, safe_set), backend)  # type: ignore[arg-type]
         previous = fly_lap(world.model, world.waypoints, controller, extra_steps=extra)

@@ -58,8 +58,6 @@ class ResidualChecker:
         self._P = (P.row, P.col, P.data)
         A = qp.A
         self._A_cols = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
-        self._l_finite = np.flatnonzero(np.isfinite(qp.l))
-        self._u_finite = np.flatnonzero(np.isfinite(qp.u))
 
     def __call__(self, z: np.ndarray, y: np.ndarray | None) -> Residuals:
         """Residuals of primal ``z`` and duals ``y`` (``None`` when the solver gave none)."""
@@ -68,7 +66,8 @@ class ResidualChecker:
         n, m = qp.n, qp.m
         Az = np.bincount(A.indices, weights=A.data * z[self._A_cols], minlength=m)
         r_p = max(float(np.maximum(Az - qp.u, qp.l - Az).max()), 0.0)
-        l_fin, u_fin = qp.l[self._l_finite], qp.u[self._u_finite]
+        l_finite, u_finite = np.isfinite(qp.l), np.isfinite(qp.u)  # bounds change per step
+        l_fin, u_fin = qp.l[l_finite], qp.u[u_finite]
         scale_p = max(1.0, _inf(Az), _inf(l_fin), _inf(u_fin))
         Pz = np.bincount(p_row, weights=p_val * z[p_col], minlength=n)
         objective = 0.5 * float(z @ Pz) + float(qp.q @ z)
@@ -78,7 +77,7 @@ class ResidualChecker:
         r_d = float(np.max(np.abs(Pz + qp.q + Aty), initial=0.0))
         scale_d = max(1.0, _inf(Pz), _inf(Aty), _inf(qp.q))
         zPz, qz = float(z @ Pz), float(qp.q @ z)
-        y_u, y_l = y[self._u_finite], y[self._l_finite]
+        y_u, y_l = y[u_finite], y[l_finite]
         gap = zPz + qz + float(u_fin @ np.maximum(y_u, 0.0)) + float(l_fin @ np.minimum(y_l, 0.0))
         scale_g = max(1.0, abs(zPz), abs(qz))
         return Residuals(

@@ -30,8 +30,13 @@ Q_MU_MPC = 1.0
 EXACT_PENALTY = 1e6
 """Linear track-slack weight of the safe form, per metre: far above the track rows'
 multipliers (a metre of corner cut is worth well under 100 s of lap time, 1e6)."""
-SAFE_MARGIN_M = 0.05
-"""How far inside the true tube the safe form's hyperplanes sit."""
+SAFE_MARGIN_M = 0.5
+"""How far inside the true tube the safe form's hyperplanes sit (m). With the exact
+penalty the QP leaves its hyperplanes only where they cannot hold; with a 0.05 m margin
+that happened at the turn near s = 350 m by up to 0.37 m. At 0.5 m the tangent
+hyperplane of an outer tube wall (radius 17.5 m) admits nothing more than 0.1 m outside
+the true tube within 4.5 m of its waypoint, which covers where the applied state x_1
+lands relative to its safe-set point."""
 CONSTRAINTS = ("paper", "safe")
 
 

@@ -77,6 +77,10 @@ class MPCParameters:
         self.tube.reset()
         self._drone_hint = 0
 
+    def initial_plan(self) -> None:
+        """MPC has no plan before its first solve."""
+        return None
+
     def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write x(t), the target and the tube about the shifted plan."""
         wp = self.waypoints

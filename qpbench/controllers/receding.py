@@ -5,7 +5,8 @@ LMPC's safe set and tube) to write the step's values into the formulation's QP, 
 the previous solution into a warm-start hint, lets the backend solve, checks the solution
 itself, and applies the first input. A failed solve (status not solved, or residuals
 outside the tolerance) falls back on the shifted previous plan; without one, the case
-stops. The controller times the backend call apart from its own work (the overhead).
+stops, unless the parameters know a plan to start from (LMPC: the previous lap itself).
+The controller times the backend call apart from its own work (the overhead).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Protocol
 
 import numpy as np
 
-from formulations.qp import QPUpdate
+from formulations.qp import QPUpdate, WarmStart
 from formulations.receding import RecedingQP
 from qpbench.errors import QPBenchError
 from qpbench.metrics import ResidualChecker, Residuals
@@ -44,6 +45,9 @@ class StepParameters(Protocol):
 
     def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write this step's values; return the update and how far the safe set moved."""
+
+    def initial_plan(self) -> np.ndarray | None:
+        """A known solution to start from before any solve succeeded, if there is one."""
 
 
 @dataclass(frozen=True)
@@ -84,9 +88,12 @@ class RecedingController:
         """Solve this step's QP and return its first input."""
         t0 = time.perf_counter_ns()
         update, advance = self.params.write(x, self.plan)
-        hint = None
         if self._z is not None:
-            hint = self.formulation.warm_start(self._z, self._y, advance)
+            hint: WarmStart | None = self.formulation.warm_start(self._z, self._y, advance)
+        else:
+            first = self.params.initial_plan()
+            hint = None if first is None else WarmStart(first)
+        if hint is not None:
             hint.x[self._x0] = x
         t1 = time.perf_counter_ns()
         try:

@@ -32,6 +32,8 @@ class SafeSet:
     """A lap's states with their cost-to-go and their tube hyperplanes."""
 
     states: np.ndarray
+    inputs: np.ndarray
+    """The inputs that took each state to the next (one row fewer than ``states``)."""
     cost_to_go: np.ndarray
     tube: Tube
     index: np.ndarray
@@ -40,15 +42,18 @@ class SafeSet:
 
     @classmethod
     def from_lap(
-        cls, states: np.ndarray, finish_step: int, waypoints: Waypoints,
+        cls, states: np.ndarray, inputs: np.ndarray, finish_step: int, waypoints: Waypoints,
         gamma: float = GAMMA_SS, margin: float = 0.0,
     ) -> SafeSet:
-        """Build from a lap's states (its extension past the finish included)."""
+        """Build from a lap's states and inputs (its extension past the finish included)."""
+        if inputs.shape != (len(states) - 1, inputs.shape[-1]):
+            raise ValueError(f"SafeSet: {len(inputs)} inputs for {len(states)} states")
         if finish_step >= len(states):
             raise ValueError(f"SafeSet: finish step {finish_step} beyond {len(states)} states")
         cost = (finish_step - np.arange(len(states))) * DT * gamma
         coords = waypoints.project(states[:, POSITION])
-        return cls(states, cost, waypoints.tube(coords.index, margin), coords.index, finish_step)
+        tube = waypoints.tube(coords.index, margin)
+        return cls(states, inputs, cost, tube, coords.index, finish_step)
 
     def __len__(self) -> int:
         return len(self.states)
@@ -70,6 +75,21 @@ class LMPCParameters:
     def reset(self) -> None:
         """Start a lap at the safe set's first point."""
         self.start = 0
+
+    def initial_plan(self) -> np.ndarray:
+        """The previous lap's own next N steps as a solution of this step's QP.
+
+        It ends on safe-set point N (so ``mu = 0``) and is feasible when the drone is where
+        the previous lap was, as at a lap's start: the fallback before any solve succeeds.
+        """
+        f, ss, s = self.formulation, self.safe_set, self.start
+        z = np.zeros(f.qp.n)
+        f.horizon.x.view(z)[:] = ss.states[s : s + self.N + 1]
+        f.horizon.u.view(z)[:] = ss.inputs[s : s + self.N]
+        end = min(self.N, self.K - 1)
+        f.lam.view(z)[0, end] = 1.0
+        f.mu.view(z)[0] = ss.states[s + self.N] - ss.states[s + end]
+        return z
 
     def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write x(t), the K safe-set points from the nearest, their cost and the tube."""

@@ -1,0 +1,317 @@
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
+from qpbench.controllers.receding import SOLVE_FIELDS, CaseStopped, RecedingController
+from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+from qpbench.drone import INPUT_BOUND
+from qpbench.errors import ConfigError
+from qpbench.metrics import ResidualChecker
+from qpbench.solvers import Status, available, backend_class, known, make_backend
+from qpbench.track import load_track
+from qpbench.world import ConstraintForm, World
+
+
+@dataclass(frozen=True)
+class Tol:
+    residual: float
+    """Relative primal and dual residuals judged by the harness (duality gap: 10x)."""
+    solution: float
+    """Small QPs: |x - x*| and |y - y*|, relative to max(1, |x*|) and max(1, |y*|)."""
+    objective: float
+    """LMPC sequence: |f - f_ref| / |f_ref|; OSQP's default stops ~0.3 % off the optimum."""
+
+
+TOL = {"osqp": Tol(residual=1e-3, solution=5e-3, objective=1e-2),
+       "piqp": Tol(residual=1e-7, solution=1e-7, objective=1e-7)}
+INSTALLED = set(available())
+needs_piqp = pytest.mark.skipif("piqp" not in INSTALLED, reason="piqp is not installed")
+
+
+def _installed(name):
+    return pytest.mark.skipif(name not in INSTALLED, reason=f"{name} is not installed")
+
+
+def _modes(name):
+    return backend_class(name).capabilities.modes if name in INSTALLED else ("cold",)
+
+
+BACKENDS = [pytest.param(name, marks=_installed(name)) for name in known()]
+BACKEND_MODES = [pytest.param(name, mode, marks=_installed(name), id=f"{name}-{mode}")
+                 for name in known() for mode in _modes(name)]
+
+
+@dataclass(frozen=True)
+class Step:
+    q: np.ndarray
+    A: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    z: np.ndarray
+    y: np.ndarray
+
+
+def small_qp(P, steps, row_blocks):
+    n, m = P.shape[0], steps[0].A.shape[0]
+    layout = LayoutBuilder()
+    layout.variable("z", 1, n)
+    for name, count, kind in row_blocks:
+        layout.rows(name, count, 1, kind)
+    pp = PatternBuilder((n, n))
+    r, c = np.nonzero(np.triu(P))
+    pp.add("P", r, c, P[r, c])
+    pa = PatternBuilder((m, n))
+    r, c = np.nonzero(sum(np.abs(s.A) for s in steps))
+    pa.add("A", r, c, steps[0].A[r, c])
+    A, groups = pa.build()
+    return SparseQP(pp.build()[0], np.zeros(n), A, np.zeros(m), np.zeros(m), layout.build(),
+                    np.sort(groups["A"].ravel()))
+
+
+def to_update(qp, step):
+    col = np.repeat(np.arange(qp.n), np.diff(qp.A.indptr))
+    values = step.A[qp.A.indices, col][qp.A_changing]
+    return QPUpdate(step.q.copy(), step.lo.copy(), step.hi.copy(), values)
+
+
+def box_problem():
+    P, lo, hi = np.diag([2.0, 1.0, 4.0]), -np.ones(3), np.ones(3)
+    steps = [Step(-P @ np.array(c), np.eye(3), lo, hi, np.array(z), np.array(y)) for c, z, y in (
+        ([3.0, -2.0, 0.25], [1.0, -1.0, 0.25], [4.0, -1.0, 0.0]),
+        ([0.5, 0.1, -5.0], [0.5, 0.1, -1.0], [0.0, 0.0, -16.0]),
+    )]
+    return P, steps, [("box", 3, "bounds")]
+
+
+def equality_problem():
+    P, A = np.array([[2.0, 0.5], [0.5, 1.0]]), np.array([[1.0, 1.0], [1.0, -1.0]])
+    steps = [Step(np.array(q), A, np.array([d, -10.0]), np.array([d, np.inf]), np.array(z),
+                  np.array([y, 0.0])) for q, d, z, y in (
+        ([1.0, -1.0], 1.0, [-0.75, 1.75], -0.375), ([0.0, 0.0], 2.0, [0.5, 1.5], -1.75),
+    )]
+    return P, steps, [("eq", 1, "equality"), ("inactive", 1, "general")]
+
+
+def kkt_step(P, A, eq_rows, z, y):
+    """Bounds and q that make (z, y) satisfy the KKT conditions, with strict complementarity."""
+    Az = A @ z
+    lo, hi = np.where(y < 0, Az, Az - 1.0), np.where(y > 0, Az, Az + 1.0)
+    lo[eq_rows] = hi[eq_rows] = Az[eq_rows]
+    return Step(-(P @ z + A.T @ y), A, lo, hi, z, y)
+
+
+def mixed_problem():
+    P = np.array([[2.0, 0.5, 0, 0], [0.5, 1.0, 0, 0], [0, 0, 1.0, 0.2], [0, 0, 0.2, 1.0]])
+    general = ([[1, 1, 0, 0], [0, 1, -1, 0], [1, 0, -1, 1]], [[1, 2, 0, 0], [0, 0.5, -1, 0],
+                                                             [2, 0, -1, 1]])
+    equality = ([[0, 0, 1, 1]], [[0, 0, 1, 2]])
+    solutions = (([1.0, 0.5, -1.0, 0.3], [2.0, -1.0, 0, 0.7, 0.5, 0, 0, 0]),
+                 ([-1.0, 0.25, 0.5, -0.2], [1.0, -2.0, 0, -0.3, -0.5, 0, 0, 0]))
+    steps = [kkt_step(P, np.vstack([g, e, np.eye(4)]), [3], np.array(z), np.array(y))
+             for g, e, (z, y) in zip(general, equality, solutions)]
+    return P, steps, [("general", 3, "general"), ("eq", 1, "equality"), ("box", 4, "bounds")]
+
+
+PROBLEMS = {"box": box_problem, "equality": equality_problem, "mixed": mixed_problem}
+
+
+def close(got, want, tol):
+    return np.max(np.abs(got - want)) <= tol * max(1.0, np.max(np.abs(want)))
+
+
+@pytest.mark.parametrize("problem", PROBLEMS)
+@pytest.mark.parametrize(("name", "mode"), BACKEND_MODES)
+def test_known_solutions(name, mode, problem):
+    P, steps, rows = PROBLEMS[problem]()
+    qp = small_qp(P, steps, rows)
+    backend = make_backend(name, qp, mode=mode)
+    checker, tol = ResidualChecker(qp), TOL[name]
+    hint = WarmStart(np.zeros(qp.n), np.zeros(qp.m))
+    for i, step in enumerate(steps):
+        update = to_update(qp, step)
+        qp.apply(update)
+        assert np.array_equal(qp.A.toarray(), step.A)
+        result = backend.solve(update, hint)
+        assert result.status is Status.SOLVED
+        assert close(result.x, step.z, tol.solution) and close(result.y, step.y, tol.solution)
+        res = checker(result.x, result.y)
+        assert res.within(tol.residual) and res.gap_rel <= 10 * tol.residual
+        if mode == "hot" and i > 0:
+            assert result.setup_ns == 0
+        hint = WarmStart(result.x, result.y)
+
+
+@pytest.mark.parametrize(("name", "mode"), BACKEND_MODES)
+def test_dual_sign_convention(name, mode):
+    P, steps, rows = mixed_problem()
+    qp = small_qp(P, steps[:1], rows)
+    step = steps[0]
+    qp.apply(to_update(qp, step))
+    result = make_backend(name, qp, mode=mode).solve(to_update(qp, step), None)
+    inequality = qp.l < qp.u
+    upper, lower = inequality & (step.y > 0), inequality & (step.y < 0)
+    assert upper.sum() == 2 and lower.sum() == 1
+    assert np.allclose((qp.A @ step.z)[upper], qp.u[upper])
+    assert np.allclose((qp.A @ step.z)[lower], qp.l[lower])
+    assert np.all(result.y[upper] > 0) and np.all(result.y[lower] < 0)
+    checker = ResidualChecker(qp)
+    assert checker(result.x, result.y).dual_rel <= TOL[name].residual
+    assert checker(result.x, -result.y).dual_rel > 0.1
+
+
+def test_residual_checker_reads_current_bounds():
+    P, steps, rows = equality_problem()
+    qp = small_qp(P, steps, rows)
+    checker = ResidualChecker(qp)  # built while every bound is still finite (zero)
+    qp.apply(to_update(qp, steps[0]))
+    assert np.isinf(qp.u).any()
+    z, y = steps[0].z + 0.01, steps[0].y + 0.01
+    assert checker(z, y) == ResidualChecker(qp)(z, y)
+    assert np.isfinite(checker(z, y).gap)
+
+
+@pytest.fixture(scope="module")
+def world():
+    return World(load_track("paper"))
+
+
+def lmpc_params(world, form_name="paper"):
+    form = ConstraintForm.named(form_name)
+    lap = world.lqr_lap
+    safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints, margin=form.margin)
+    return LMPCParameters(world.lmpc(form), safe_set)
+
+
+FIRST, LENGTH = 300, 10
+
+
+@pytest.fixture(scope="module")
+def recorded(world):
+    """Per form: the formulation, 10 (update, advance) pairs along the LQR lap, PIQP's optima."""
+    out = {}
+    for form in ("paper", "safe"):
+        params = lmpc_params(world, form)
+        f = params.formulation
+        seq = [params.write(x, None) for x in world.lqr_lap.log.x[: FIRST + LENGTH]][FIRST:]
+        reference = make_backend("piqp", f.qp, mode="cold", profile="high")
+        checker, objectives = ResidualChecker(f.qp), []
+        for update, _ in seq:
+            f.qp.apply(update)
+            result = reference.solve(update, None)
+            res = checker(result.x, result.y)
+            assert result.status is Status.SOLVED and res.within(1e-9)
+            objectives.append(res.objective)
+        out[form] = f, seq, objectives
+    return out
+
+
+@needs_piqp
+@pytest.mark.parametrize("form", ["paper", "safe"])
+@pytest.mark.parametrize(("name", "mode"), BACKEND_MODES)
+def test_recorded_lmpc_sequence(recorded, name, mode, form):
+    f, seq, reference = recorded[form]
+    backend = make_backend(name, f.qp, mode=mode)
+    checker, tol = ResidualChecker(f.qp), TOL[name]
+    z = y = None
+    for (update, advance), want in zip(seq, reference):
+        f.qp.apply(update)
+        hint = None if z is None else f.warm_start(z, y, advance)
+        result = backend.solve(update, hint)
+        assert result.status is Status.SOLVED
+        res = checker(result.x, result.y)
+        assert res.within(tol.residual)
+        assert abs(res.objective - want) <= tol.objective * abs(want)
+        z, y = result.x, result.y
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_unknown_options_rejected(name):
+    qp = small_qp(*box_problem())
+    for kwargs, match in (({"settings": {"bogus": 1}}, "bogus"), ({"mode": "lukewarm"}, "mode"),
+                          ({"profile": "ultra"}, "profile")):
+        with pytest.raises(ConfigError, match=match):
+            make_backend(name, qp, **kwargs)
+    assert make_backend(name, qp, profile="high").solver_settings["eps_abs"] == 1e-9
+    chosen = make_backend(name, qp, profile="high", settings={"eps_abs": 1e-5})
+    assert chosen.solver_settings["eps_abs"] == 1e-5
+
+
+def test_unknown_solver_lists_known_ones():
+    with pytest.raises(ConfigError) as err:
+        make_backend("gurobi", small_qp(*box_problem()))
+    assert "gurobi" in str(err.value) and all(name in str(err.value) for name in known())
+
+
+@needs_piqp
+def test_piqp_refuses_warm_mode():
+    assert "warm" not in backend_class("piqp").capabilities.modes
+    with pytest.raises(ConfigError, match="warm"):
+        make_backend("piqp", small_qp(*box_problem()), mode="warm")
+
+
+def fly(controller, world, steps=5):
+    x, inputs = world.lqr_lap.log.x[0], []
+    for _ in range(steps):
+        inputs.append(controller.control(x))
+        x = world.model.step(x, inputs[-1])
+    return inputs, [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+
+
+def flaky_piqp(qp, good_solves):
+    class FlakyPIQP(backend_class("piqp")):
+        def _solve(self):
+            self.calls = getattr(self, "calls", 0) + 1
+            if self.calls > good_solves:
+                raise RuntimeError("solver crashed")
+            result = super()._solve()
+            self.first = result.x
+            return result
+
+    return FlakyPIQP(qp)
+
+
+@needs_piqp
+def test_controller_closed_loop(world):
+    params = lmpc_params(world)
+    controller = RecedingController(params, make_backend("piqp", params.formulation.qp))
+    inputs, records = fly(controller, world)
+    assert len(records) == 5 and [r["step"] for r in records] == list(range(5))
+    assert all(r["ok"] and r["status"] == "solved" for r in records)
+    assert all(np.all(np.abs(u) <= INPUT_BOUND + 1e-6) for u in inputs)
+    assert controller.plan.shape == (world.N + 1, 10)
+
+
+@needs_piqp
+def test_controller_falls_back_on_shifted_plan(world):
+    params = lmpc_params(world)
+    backend = flaky_piqp(params.formulation.qp, good_solves=1)
+    inputs, records = fly(RecedingController(params, backend), world)
+    assert records[0]["ok"] and records[0]["status"] == "solved"
+    assert all(not r["ok"] and r["status"] == "error" for r in records[1:])
+    plan = params.formulation.inputs(backend.first)
+    for k, u in enumerate(inputs):
+        np.testing.assert_array_equal(u, plan[k])
+
+
+@needs_piqp
+def test_lmpc_first_failure_falls_back_on_the_previous_lap(world):
+    params = lmpc_params(world)
+    controller = RecedingController(params, flaky_piqp(params.formulation.qp, good_solves=0))
+    u = controller.control(world.lqr_lap.log.x[0])
+    np.testing.assert_array_equal(u, params.safe_set.inputs[0])
+    (record,) = controller.records
+    assert record[SOLVE_FIELDS.index("ok")] is False
+
+
+@needs_piqp
+def test_mpc_stops_without_a_plan(world):
+    from qpbench.controllers.mpc import MPCParameters
+
+    formulation = world.mpc(ConstraintForm.named("paper"))
+    params = MPCParameters(formulation, world.waypoints)
+    controller = RecedingController(params, flaky_piqp(formulation.qp, good_solves=0))
+    with pytest.raises(CaseStopped, match="solver crashed"):
+        controller.control(world.lqr_lap.log.x[0])
+    assert controller.records == []
