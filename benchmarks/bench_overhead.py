@@ -53,7 +53,8 @@ def main() -> None:
     over = SOLVE_FIELDS.index("overhead_ns")
     with threadpool_limits(1):
         for _ in range(args.laps):
-            safe_set = SafeSet.from_lap(previous.log.x, previous.log.u, previous.steps, world.waypoints,
+            log = previous.log
+            safe_set = SafeSet.from_lap(log.x, log.u, previous.steps, world.waypoints,
                                         margin=form.margin)
             controller = RecedingController(LMPCParameters(formulation, safe_set), backend)
             timer = StepTimer(controller)

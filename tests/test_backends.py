@@ -180,7 +180,8 @@ def world():
 def lmpc_params(world, form_name="paper"):
     form = ConstraintForm.named(form_name)
     lap = world.lqr_lap
-    safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints, margin=form.margin)
+    log = lap.log
+    safe_set = SafeSet.from_lap(log.x, log.u, lap.steps, world.waypoints, margin=form.margin)
     return LMPCParameters(world.lmpc(form), safe_set)
 
 
