@@ -17,7 +17,6 @@ import platform
 import sys
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
 
 import numpy as np
 import scipy
@@ -26,6 +25,7 @@ from threadpoolctl import threadpool_limits
 import qpbench
 from qpbench.controllers.lqr import LQRController, affine_lqr
 from qpbench.drone import POSITION, DroneModel
+from qpbench.results import cpu_model
 from qpbench.sim import fly_lap
 from qpbench.track import load_track
 from qpbench.waypoints import Waypoints
@@ -137,16 +137,6 @@ def check_agreement(w: Waypoints, points: np.ndarray, hints: np.ndarray) -> str:
     return (f"baseline vs exact over the lap: max |ds| {np.abs(ds).max():.2e} m, "
             f"|de_l| {de[0]:.2e} m, |de_n| {de[1]:.2e} m; "
             f"k-d tree path agrees with hinted path: {same}")
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 def print_table(results: dict[str, np.ndarray]) -> None:

@@ -69,7 +69,6 @@ class OSQPBackend(Backend):
         qp = self.qp
         self._solver = osqp.OSQP()
         self._solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **self.solver_settings)
-        self._dual_hint = self.capabilities.warm_dual
 
     def _update(self, update: QPUpdate) -> None:
         self._solver.update(
