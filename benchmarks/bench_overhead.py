@@ -3,7 +3,9 @@
 Overhead is everything in a step except the backend call: gathering the safe set and the
 tube, writing the QP's values, shifting the warm start, checking the solution's residuals
 (the controller's part), plus the plant step and the lap-progress projection (the
-simulation's part). Run as ``python benchmarks/bench_overhead.py [--solver piqp] [--laps 3]``.
+simulation's part). Each lap is flown twice: live, and replayed with the solver's answers
+handed back in order, which isolates the harness from the solver's effect on the caches. Run as
+``python benchmarks/bench_overhead.py [--solver piqp] [--laps 3]``.
 """
 
 from __future__ import annotations
@@ -37,46 +39,82 @@ class StepTimer:
         return self.controller.control(x)
 
 
+class Replay:
+    """A backend that hands back another backend's answers, in order, without solving.
+
+    Run after a real lap, the closed loop repeats it exactly (the simulation is
+    deterministic), so what the step costs besides these answers is the harness alone,
+    with no solver running between steps to evict its code and data from the caches.
+    """
+
+    def __init__(self, backend) -> None:
+        self.backend, self.results = backend, []
+
+    def solve(self, update, hint):
+        result = self.backend.solve(update, hint)
+        self.results.append(result)
+        return result
+
+    def replaying(self):
+        answers = iter(self.results)
+        self.solve = lambda update, hint: next(answers)
+        return self
+
+
+def fly(world, form, formulation, backend, previous):
+    log = previous.log
+    safe_set = SafeSet.from_lap(log.x, log.u, previous.steps, world.waypoints, margin=form.margin)
+    controller = RecedingController(LMPCParameters(formulation, safe_set), backend)
+    timer = StepTimer(controller)
+    lap = fly_lap(world.model, world.waypoints, timer, extra_steps=world.K + world.N)
+    steps = np.diff(np.array(timer.marks))
+    call, over = SOLVE_FIELDS.index("call_ns"), SOLVE_FIELDS.index("overhead_ns")
+    calls = np.array([r[call] for r in controller.records[:-1]])
+    ctrl = np.array([r[over] for r in controller.records[:-1]])
+    return lap, ctrl, steps - calls - ctrl, calls
+
+
+def table(title, ctrl, sim, calls):
+    ctrl, sim, calls = (np.concatenate(a) / 1e3 for a in (ctrl, sim, calls))
+    print(f"{title}, {ctrl.size} steps")
+    print(f"  {'part':32s} {'median us':>10s} {'p99 us':>10s}")
+    parts = (("controller (params, hint, check)", ctrl), ("simulation (plant, progress)", sim),
+             ("harness overhead, total", ctrl + sim), ("backend call", calls))
+    for name, v in parts:
+        print(f"  {name:32s} {np.median(v):10.1f} {np.percentile(v, 99):10.1f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--solver", default="piqp")
     parser.add_argument("--constraints", default="paper")
     parser.add_argument("--laps", type=int, default=3)
+    parser.add_argument("--laps-only", action="store_true", help="skip the whole experiment")
     args = parser.parse_args()
     world = World(load_track("paper"))
     form = ConstraintForm.named(args.constraints)
     formulation = world.lmpc(form)
-    backend = make_backend(args.solver, formulation.qp)
     previous = world.lqr_lap
-    ctrl_ovh, sim_ovh, solve = [], [], []
-    call = SOLVE_FIELDS.index("call_ns")
-    over = SOLVE_FIELDS.index("overhead_ns")
+    live, replayed = ([], [], []), ([], [], [])
     with threadpool_limits(1):
         for _ in range(args.laps):
-            log = previous.log
-            safe_set = SafeSet.from_lap(log.x, log.u, previous.steps, world.waypoints,
-                                        margin=form.margin)
-            controller = RecedingController(LMPCParameters(formulation, safe_set), backend)
-            timer = StepTimer(controller)
-            previous = fly_lap(world.model, world.waypoints, timer, extra_steps=world.K + world.N)
-            steps = np.diff(np.array(timer.marks))
-            rec = controller.records
-            calls = np.array([r[call] for r in rec[:-1]])
-            ctrl = np.array([r[over] for r in rec[:-1]])
-            ctrl_ovh.append(ctrl)
-            sim_ovh.append(steps - calls - ctrl)
-            solve.append(calls)
-    ctrl, sim, calls = (np.concatenate(a) / 1e3 for a in (ctrl_ovh, sim_ovh, solve))
-    total = ctrl + sim
+            replay = Replay(make_backend(args.solver, formulation.qp))
+            lap, *parts = fly(world, form, formulation, replay, previous)
+            for acc, part in zip(live, parts):
+                acc.append(part)
+            again, *parts = fly(world, form, formulation, replay.replaying(), previous)
+            assert again.steps == lap.steps and np.array_equal(again.log.x, lap.log.x)
+            for acc, part in zip(replayed, parts):
+                acc.append(part)
+            previous = lap
     print(f"LMPC, {args.solver}, {args.constraints} constraints, {args.laps} laps, "
-          f"{total.size} steps (threads pinned to 1)")
-    print(f"{'part':32s} {'median us':>10s} {'p99 us':>10s}")
-    parts = (("controller (params, hint, check)", ctrl), ("simulation (plant, progress)", sim),
-             ("harness overhead, total", total), ("backend call", calls))
-    for name, v in parts:
-        print(f"{name:32s} {np.median(v):10.1f} {np.percentile(v, 99):10.1f}")
-    print("target: harness overhead at most 50 us median")
+          "threads pinned to 1; target: harness overhead at most 50 us median")
+    table("closed loop with the solver", *live)
+    table("the same laps replayed (solver answers handed back, no solve between steps)",
+          *replayed)
 
+    if args.laps_only:
+        return
     t0 = time.perf_counter()
     from qpbench.experiment import Case, RunOptions, run_case
     for controller_name in ("mpc", "lmpc"):

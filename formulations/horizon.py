@@ -171,9 +171,21 @@ class Horizon:
         else:
             self.eta.view(q)[:] = self.slack.weight
 
+    def bind(self, positions: dict[str, np.ndarray]) -> None:
+        """Keep where in ``A.data`` the track normals live, once the pattern is built."""
+        pos = positions["track_normals"]  # (N, rows_per_step, 3)
+        self._normal_pos = [np.ascontiguousarray(pos[:, :TRACK_PAIRS])]
+        if self.slack.kind == "exact":  # the upper rows repeat the normals
+            self._normal_pos.append(np.ascontiguousarray(pos[:, TRACK_PAIRS:]))
+        self._initial = self.initial.slice
+        nx, nu = self.model.nx, self.model.nu
+        self._last = np.r_[self.x.stop - nx : self.x.stop, self.u.stop - nu : self.u.stop]
+        self._last_state = slice(self.x.stop - nx, self.x.stop)
+        self._AB = np.hstack([self.model.A, self.model.B])
+
     def write_step(
         self, x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-        l: np.ndarray, u: np.ndarray, A_data: np.ndarray, positions: dict[str, np.ndarray],
+        l: np.ndarray, u: np.ndarray, A_data: np.ndarray,
     ) -> None:
         """Write one step's initial state and track hyperplanes.
 
@@ -184,27 +196,25 @@ class Horizon:
         if normals.shape != expected or lower.shape != expected[:2]:
             raise ValueError(f"track normals must be {expected} and bounds {expected[:2]}, "
                              f"got {normals.shape} and {lower.shape}")
-        self.initial.view(l)[0] = x0
-        self.initial.view(u)[0] = x0
+        l[self._initial] = x0
+        u[self._initial] = x0
         track_l, track_u = self.track.view(l), self.track.view(u)
         if self.slack.kind == "quadratic":
             track_l[:] = lower
             track_u[:] = upper
-            A_data[positions["track_normals"]] = normals
         else:
             track_l[:, :TRACK_PAIRS] = lower
             track_u[:, TRACK_PAIRS:] = upper
-            A_data[positions["track_normals"]] = np.concatenate([normals, normals], axis=1)
+        for pos in self._normal_pos:
+            A_data[pos] = normals
 
-    def shift_primal(self, z: np.ndarray, out: np.ndarray) -> None:
-        """Shift the shared blocks of a solution one step forward into ``out``."""
-        for block in (self.x, self.u, self.eta):
-            src, dst = block.view(z), block.view(out)
-            dst[:-1] = src[1:]
-            dst[-1] = src[-1]
-        xs, us = self.x.view(out), self.u.view(z)
-        m = self.model
-        xs[-1] = m.A @ self.x.view(z)[-1] + m.B @ us[-1] + m.C
+    def shifted_variable_blocks(self) -> list[Block]:
+        """Variable blocks indexed by prediction step, which shift with the solution."""
+        return [self.x, self.u, self.eta]
+
+    def predict_last(self, z: np.ndarray, out: np.ndarray) -> None:
+        """Write into ``out``'s last state the model's step from ``z``'s last state and input."""
+        out[self._last_state] = self._AB @ z[self._last] + self.model.C
 
     def shifted_row_blocks(self) -> list[Block]:
         """Row blocks indexed by prediction step, whose duals shift with the solution."""

@@ -77,18 +77,22 @@ class LMPCFormulation(RecedingQP):
             raise ValueError(f"safe set must be {(self.K, nx)} with cost {(self.K,)}, "
                              f"got {safe_set.shape} and {cost_to_go.shape}")
         qp, h = self.qp, self.horizon
-        h.write_step(x0, normals, lower, upper, qp.l, qp.u, self._A_data, self._positions)
+        h.write_step(x0, normals, lower, upper, qp.l, qp.u, self._A_data)
         self._A_data[self._positions["safe_set"]] = -safe_set
         self.lam.view(qp.q)[0] = cost_to_go
         return self._emit()
 
     def _shift_extra(self, z: np.ndarray, out: np.ndarray, advance: int) -> None:
-        lam = self.lam.view(z)[0]
-        shifted = np.zeros_like(lam)
-        keep = lam.size - abs(advance)
-        if keep > 0 and advance >= 0:
-            shifted[:keep] = lam[advance:]
-        elif keep > 0:
+        """Shift lambda by ``advance`` safe-set points and renormalise it."""
+        lam, shifted = self.lam.view(z)[0], self.lam.view(out)[0]
+        keep = max(lam.size - abs(advance), 0)
+        shifted[:] = 0.0
+        if advance >= 0:
+            shifted[:keep] = lam[advance : advance + keep]
+        else:
             shifted[-advance:] = lam[:keep]
         total = shifted.sum()
-        self.lam.view(out)[0] = shifted / total if total > 0 else np.full(lam.size, 1 / lam.size)
+        if total > 0:
+            shifted /= total
+        else:
+            shifted[:] = 1.0 / lam.size

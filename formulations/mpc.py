@@ -69,7 +69,7 @@ class MPCFormulation(RecedingQP):
     ) -> QPUpdate:
         """Write one step: the state, the target and the track hyperplanes."""
         qp, h = self.qp, self.horizon
-        h.write_step(x0, normals, lower, upper, qp.l, qp.u, self._A_data, self._positions)
+        h.write_step(x0, normals, lower, upper, qp.l, qp.u, self._A_data)
         xq = h.x.view(qp.q)
         xq[:-1] = -2.0 * self.Q @ x_f
         xq[-1] = -2.0 * self.P_terminal @ x_f

@@ -34,11 +34,11 @@ class Block:
     width: int
     kind: str = "general"
     """For row blocks: ``equality``, ``bounds`` (identity rows) or ``general``."""
+    stop: int = field(init=False, repr=False, compare=False)
+    """One past the last index."""
 
-    @property
-    def stop(self) -> int:
-        """One past the last index."""
-        return self.start + self.steps * self.width
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "stop", self.start + self.steps * self.width)
 
     @property
     def slice(self) -> slice:

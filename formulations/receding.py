@@ -28,6 +28,7 @@ class RecedingQP:
         horizon.add_entries(pattern)
         self._add_entries(pattern)
         A, self._positions = pattern.build()
+        horizon.bind(self._positions)
         changing = [self._positions[g].ravel() for g in self._changing_groups()]
         A_changing = np.sort(np.concatenate(changing))
         l, u, q = np.zeros(m), np.zeros(m), np.zeros(n)
@@ -36,6 +37,8 @@ class RecedingQP:
         P = self._cost(q)
         self.qp = SparseQP(P, q, A, l, u, self.layout, A_changing)
         self._A_data = A.data  # updates write straight into the QP's pattern
+        self._primal_shift = _shift_index(n, horizon.shifted_variable_blocks())
+        self._dual_shift = _shift_index(m, horizon.shifted_row_blocks())
 
     # --- what subclasses add -----------------------------------------------------
     def _add_blocks(self, layout: LayoutBuilder) -> None:
@@ -79,18 +82,14 @@ class RecedingQP:
     def warm_start(self, z: np.ndarray, y: np.ndarray | None = None, advance: int = 0) -> WarmStart:
         """The previous solution shifted one step; duals shifted likewise when given.
 
-        ``advance`` is how many points the LMPC safe set moved along the previous lap.
+        Blocks indexed by prediction step move one step forward and repeat their last
+        entry, except the last state, which is the model's step from the last state and
+        input. ``advance`` is how many points the LMPC safe set moved along the previous lap.
         """
-        x = z.copy()
-        self.horizon.shift_primal(z, x)
+        x = z[self._primal_shift]
+        self.horizon.predict_last(z, x)
         self._shift_extra(z, x, advance)
-        if y is None:
-            return WarmStart(x, None)
-        y_new = y.copy()
-        for block in self.horizon.shifted_row_blocks():
-            src, dst = block.view(y), block.view(y_new)
-            dst[:-1] = src[1:]
-        return WarmStart(x, y_new)
+        return WarmStart(x, None if y is None else y[self._dual_shift])
 
     def states(self, z: np.ndarray) -> np.ndarray:
         """Planned states x_0 ... x_N of a solution, (N+1, nx)."""
@@ -99,3 +98,12 @@ class RecedingQP:
     def inputs(self, z: np.ndarray) -> np.ndarray:
         """Planned inputs u_0 ... u_{N-1} of a solution, (N, nu)."""
         return self.horizon.u.view(z)
+
+
+def _shift_index(size: int, blocks: list[Block]) -> np.ndarray:
+    """The gather index that moves each block's steps one forward, repeating the last."""
+    index = np.arange(size)
+    for block in blocks:
+        steps = block.index()
+        block.view(index)[:] = steps[np.minimum(np.arange(block.steps) + 1, block.steps - 1)]
+    return index

@@ -8,12 +8,14 @@ For :math:`l \le Az \le u` with multipliers :math:`y` (positive at an active upp
     r_d = \lVert Pz + q + A^\top y \rVert_\infty, \quad
     g = \lvert z^\top P z + q^\top z + u^\top y_+ - l^\top y_- \rvert,
 
-with :math:`y_\pm = \max(\pm y, 0)` (terms with an infinite bound and a zero multiplier
-drop out). These are qpbenchmark's absolute residuals. The relative variants divide by
-the scale of the data they compare: :math:`\max(1, \lVert Az\rVert, \lVert b\rVert)` for
-the primal residual, :math:`\max(1, \lVert Pz\rVert, \lVert A^\top y\rVert, \lVert q\rVert)` for the
-dual residual and :math:`\max(1, \lvert z^\top Pz\rvert, \lvert q^\top z\rvert)` for the gap,
-where :math:`\lVert b\rVert` is the largest finite bound.
+with :math:`y_\pm = \max(\pm y, 0)`; terms with an infinite bound drop out, as in
+qpsolvers' ``Solution.duality_gap``. These are qpbenchmark's absolute residuals.
+
+The relative variants divide each by the scale of the data it compares: the primal
+residual by :math:`\max(1, \lVert Az\rVert_\infty, \lVert b\rVert_\infty)`, where
+:math:`\lVert b\rVert_\infty` is the largest finite bound; the dual residual by
+:math:`\max(1, \lVert Pz\rVert_\infty, \lVert A^\top y\rVert_\infty, \lVert q\rVert_\infty)`;
+the gap by :math:`\max(1, \lvert z^\top Pz\rvert, \lvert q^\top z\rvert)`.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formulations.qp import SparseQP
+from qpbench.kernels import residuals
 
 
 @dataclass(frozen=True)
@@ -48,42 +51,22 @@ NO_DUALS = float("nan")
 class ResidualChecker:
     """Computes :class:`Residuals` for a QP's current values.
 
-    The products use the matrices' fixed patterns directly (``bincount`` over the
-    entries), which reads the current ``A.data`` and costs no new matrix per check.
+    It reads the QP's arrays as they are at each call (``A.data``, ``P.data``, ``q``,
+    ``l``, ``u``), in one compiled pass (:func:`qpbench.kernels.residuals`): a check runs
+    after every solve, so its cost is harness overhead.
     """
 
     def __init__(self, qp: SparseQP) -> None:
         self.qp = qp
-        P = qp.P_full().tocoo()
-        self._P = (P.row, P.col, P.data)
-        A = qp.A
-        self._A_cols = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
+        self._no_y = np.zeros(qp.m)
 
     def __call__(self, z: np.ndarray, y: np.ndarray | None) -> Residuals:
         """Residuals of primal ``z`` and duals ``y`` (``None`` when the solver gave none)."""
         qp = self.qp
-        A, (p_row, p_col, p_val) = qp.A, self._P
-        n, m = qp.n, qp.m
-        Az = np.bincount(A.indices, weights=A.data * z[self._A_cols], minlength=m)
-        r_p = max(float(np.maximum(Az - qp.u, qp.l - Az).max()), 0.0)
-        l_finite, u_finite = np.isfinite(qp.l), np.isfinite(qp.u)  # bounds change per step
-        l_fin, u_fin = qp.l[l_finite], qp.u[u_finite]
-        scale_p = max(1.0, _inf(Az), _inf(l_fin), _inf(u_fin))
-        Pz = np.bincount(p_row, weights=p_val * z[p_col], minlength=n)
-        objective = 0.5 * float(z @ Pz) + float(qp.q @ z)
-        if y is None:
-            return Residuals(r_p, NO_DUALS, NO_DUALS, r_p / scale_p, NO_DUALS, NO_DUALS, objective)
-        Aty = np.bincount(self._A_cols, weights=A.data * y[A.indices], minlength=n)
-        r_d = float(np.max(np.abs(Pz + qp.q + Aty), initial=0.0))
-        scale_d = max(1.0, _inf(Pz), _inf(Aty), _inf(qp.q))
-        zPz, qz = float(z @ Pz), float(qp.q @ z)
-        y_u, y_l = y[u_finite], y[l_finite]
-        gap = zPz + qz + float(u_fin @ np.maximum(y_u, 0.0)) + float(l_fin @ np.minimum(y_l, 0.0))
-        scale_g = max(1.0, abs(zPz), abs(qz))
-        return Residuals(
-            r_p, r_d, abs(gap), r_p / scale_p, r_d / scale_d, abs(gap) / scale_g, objective
+        A, P = qp.A, qp.P
+        r_p, r_d, gap, scale_p, scale_d, scale_g, objective = residuals(
+            A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, qp.q, qp.l, qp.u,
+            np.asarray(z, dtype=float), self._no_y if y is None else np.asarray(y, dtype=float),
+            y is not None,
         )
-
-
-def _inf(v: np.ndarray) -> float:
-    return float(np.max(np.abs(v), initial=0.0))
+        return Residuals(r_p, r_d, gap, r_p / scale_p, r_d / scale_d, gap / scale_g, objective)

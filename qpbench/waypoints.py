@@ -20,7 +20,6 @@ The tube about waypoint *j* is two double-sided hyperplanes,
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +27,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
 
 from qpbench.geometry import Centreline, frames
+from qpbench.kernels import project_at, project_many, window_nearest
 from qpbench.track import Track
 
 WAYPOINTS = 5000
@@ -75,7 +75,7 @@ class Waypoints:
         self.p, self.theta, self.phi = self.centreline.evaluate(self.s)
         self.frame = frames(self.theta, self.phi)
         self.frame_t = np.ascontiguousarray(np.swapaxes(self.frame, 1, 2))
-        self.kappa_l, self.kappa_n = self.centreline.curvature(self.s)
+        self.kappa = np.stack(self.centreline.curvature(self.s), axis=1)  # lateral, normal
         self.bound = np.array([track.half_width, track.half_height])
         self._tree = cKDTree(self.p)
         padded = np.concatenate([self.p[-window:], self.p, self.p[:window]])
@@ -86,9 +86,10 @@ class Waypoints:
         seg = self.centreline.segment_index(self.s)
         starts = self.centreline.segment_starts
         ends = np.append(starts[1:], self.length)
-        self._seg_lo, self._seg_hi = starts[seg], ends[seg]
-        self._first_after = np.searchsorted(seg, seg, side="right") % count
-        self._last_before = (np.searchsorted(seg, seg, side="left") - 1) % count
+        self._segment = np.stack([starts[seg], ends[seg]], axis=1)
+        first_after = np.searchsorted(seg, seg, side="right") % count
+        last_before = (np.searchsorted(seg, seg, side="left") - 1) % count
+        self._neighbour = np.stack([first_after, last_before], axis=1).astype(np.int64)
 
     # nearest waypoint -------------------------------------------------------------
     def nearest(
@@ -115,47 +116,26 @@ class Waypoints:
 
     def nearest_one(self, point: np.ndarray, hint: int) -> int:
         """Nearest waypoint of one point, searched around ``hint``."""
-        h = hint % self.count
-        win = self._padded[h : h + 2 * self.window + 1]
-        d = win - point
-        j = int(np.einsum("ij,ij->i", d, d).argmin())
-        if j == 0 or j == 2 * self.window:
-            return int(self._tree.query(point)[1])
-        return (h + j - self.window) % self.count
+        i = window_nearest(self._padded, self.window, self.count, point, hint)
+        return i if i >= 0 else int(self._tree.query(point)[1])
 
     # projection ----------------------------------------------------------------------
     def project(self, points: np.ndarray, hint: np.ndarray | None = None) -> TrackCoords:
         """Track coordinates of points (n, 3), exact inside a segment."""
         points = np.atleast_2d(np.asarray(points, dtype=float))
         i = self.nearest(points, hint)
-        foot, b, c = self._local(points, i)
-        past, before = foot > self._seg_hi[i], foot < self._seg_lo[i]
-        if past.any() or before.any():  # the foot lies in the neighbouring segment
-            j = np.where(past, self._first_after[i], np.where(before, self._last_before[i], i))
-            foot, b, c = self._local(points, j)
-        return TrackCoords(np.mod(foot, self.length), b, c, i)
-
-    def _local(
-        self, points: np.ndarray, i: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        local = np.einsum("nij,nj->ni", self.frame_t[i], points - self.p[i])
-        da, b, c = _bend(local[:, 0], local[:, 1], local[:, 2], self.kappa_l[i], self.kappa_n[i])
-        return self.s[i] + da, b, c
+        out = project_many(*self._geometry(), np.ascontiguousarray(points), i.astype(np.int64))
+        return TrackCoords(out[:, 0], out[:, 1], out[:, 2], i)
 
     def project_one(self, point: np.ndarray, hint: int) -> tuple[float, float, float, int]:
         """Track coordinates ``(s, e_l, e_n, index)`` of one point, searched around ``hint``."""
         i = self.nearest_one(point, hint)
-        foot, b, c = self._local_one(point, i)
-        if foot > self._seg_hi[i]:
-            foot, b, c = self._local_one(point, int(self._first_after[i]))
-        elif foot < self._seg_lo[i]:
-            foot, b, c = self._local_one(point, int(self._last_before[i]))
-        return foot % self.length, b, c, i
+        return (*project_at(*self._geometry(), point, i), i)
 
-    def _local_one(self, point: np.ndarray, i: int) -> tuple[float, float, float]:
-        a, b, c = (self.frame_t[i] @ (point - self.p[i])).tolist()
-        da, b, c = _bend_one(a, b, c, float(self.kappa_l[i]), float(self.kappa_n[i]))
-        return float(self.s[i]) + da, b, c
+    def _geometry(self) -> tuple:
+        """The tables the projection kernels read (see :func:`qpbench.kernels.project_at`)."""
+        return (self.p, self.frame_t, self.s, self.kappa, self._segment, self._neighbour,
+                self.length)
 
     # tube --------------------------------------------------------------------------
     def tube(self, index: np.ndarray, margin: float = 0.0) -> Tube:
@@ -177,30 +157,3 @@ class Waypoints:
     def inside(self, points: np.ndarray) -> np.ndarray:
         """Whether each point lies inside the true tube."""
         return ~np.any(self.excursion(self.project(points)) > 0, axis=-1)
-
-
-def _bend(
-    a: np.ndarray, b: np.ndarray, c: np.ndarray, kl: np.ndarray, kn: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Local waypoint coordinates to arc coordinates, by the arc's closed form."""
-    k = np.where(kl != 0, kl, kn)
-    off = np.where(kl != 0, b, c)
-    safe = np.where(k == 0, 1.0, k)
-    ka = np.abs(safe)
-    arc = np.arctan2(a * ka, 1.0 - off * safe) / ka
-    radial = (1.0 - np.hypot(1.0 - off * safe, a * safe)) / safe
-    curved = k != 0
-    da = np.where(curved, arc, a)
-    b = np.where(curved & (kl != 0), radial, b)
-    c = np.where(curved & (kl == 0), radial, c)
-    return da, b, c
-
-
-def _bend_one(a: float, b: float, c: float, kl: float, kn: float) -> tuple[float, float, float]:
-    """Scalar form of :func:`_bend` for the per-step hot path."""
-    if kl == 0.0 and kn == 0.0:
-        return a, b, c
-    k, off = (kl, b) if kl != 0.0 else (kn, c)
-    arc = math.atan2(a * abs(k), 1.0 - off * k) / abs(k)
-    radial = (1.0 - math.hypot(1.0 - off * k, a * k)) / k
-    return (arc, radial, c) if kl != 0.0 else (arc, b, radial)

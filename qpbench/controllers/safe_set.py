@@ -19,6 +19,7 @@ import numpy as np
 from formulations.lmpc import LMPCFormulation
 from formulations.qp import QPUpdate
 from qpbench.drone import DT, POSITION
+from qpbench.kernels import nearest_in_range
 from qpbench.waypoints import Tube, Waypoints
 
 GAMMA_SS = 1e4
@@ -39,6 +40,8 @@ class SafeSet:
     index: np.ndarray
     """The nearest waypoint of each state."""
     finish_step: int
+    positions: np.ndarray
+    """The states' positions (n, 3), contiguous for the nearest-point search."""
 
     @classmethod
     def from_lap(
@@ -51,9 +54,10 @@ class SafeSet:
         if finish_step >= len(states):
             raise ValueError(f"SafeSet: finish step {finish_step} beyond {len(states)} states")
         cost = (finish_step - np.arange(len(states))) * DT * gamma
-        coords = waypoints.project(states[:, POSITION])
+        positions = np.ascontiguousarray(states[:, POSITION])
+        coords = waypoints.project(positions)
         tube = waypoints.tube(coords.index, margin)
-        return cls(states, inputs, cost, tube, coords.index, finish_step)
+        return cls(states, inputs, cost, tube, coords.index, finish_step, positions)
 
     def __len__(self) -> int:
         return len(self.states)
@@ -96,8 +100,7 @@ class LMPCParameters:
         ss = self.safe_set
         lo = max(self.start - SEARCH_BACK, 0)
         hi = min(self.start + SEARCH_AHEAD, len(ss))
-        d = ss.states[lo:hi, POSITION] - x[POSITION]
-        nearest = lo + int(np.einsum("ij,ij->i", d, d).argmin())
+        nearest = nearest_in_range(ss.positions, lo, hi, x[POSITION])
         start = min(nearest, len(ss) - max(self.K, self.N + 1))
         advance, self.start = start - self.start, start
         window = slice(start, start + self.K)

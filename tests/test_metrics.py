@@ -1,0 +1,76 @@
+"""The harness's residuals against qpsolvers' own ``Solution`` methods, on real QPs."""
+
+import numpy as np
+import pytest
+import qpsolvers
+
+from formulations.split import Split, to_qpsolvers
+from qpbench.metrics import ResidualChecker
+from qpbench.track import load_track
+from qpbench.world import ConstraintForm, World
+
+
+@pytest.fixture(scope="module")
+def world():
+    return World(load_track("paper"))
+
+
+def lmpc_qp(world, form):
+    """An LMPC QP of the LQR lap, 300 steps in, with its current values."""
+    from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+
+    lap = world.lqr_lap
+    safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints)
+    params = LMPCParameters(world.lmpc(ConstraintForm.named(form)), safe_set)
+    for x in lap.log.x[:300]:
+        params.write(x, None)
+    return params.formulation.qp
+
+
+def qpsolvers_solution(qp, z, y):
+    """``(z, y)`` in qpsolvers' split form: G rows up then negated low, equalities, boxes."""
+    split = Split(qp)
+    problem, up, lo = to_qpsolvers(split, qp)
+    prob = qpsolvers.Problem(problem.P, problem.q, problem.G, problem.h, problem.A, problem.b,
+                             problem.lb, problem.ub)
+    sol = qpsolvers.Solution(prob)
+    sol.found, sol.x = True, z
+    y_general = y[split.general_rows]
+    sol.z = np.concatenate([np.maximum(y_general[up], 0.0), -np.minimum(y_general[lo], 0.0)])
+    sol.y = y[split.eq_rows]
+    sol.z_box = np.zeros(qp.n)
+    sol.z_box[split.box_vars] = y[split.box_rows]
+    return sol
+
+
+@pytest.mark.parametrize("form", ["paper", "safe"])
+@pytest.mark.parametrize("seed", range(4))
+def test_residuals_match_qpsolvers(world, form, seed):
+    qp = lmpc_qp(world, form)
+    rng = np.random.default_rng(seed)
+    z = rng.normal(size=qp.n)
+    y = rng.normal(size=qp.m) * (rng.random(qp.m) < 0.3)
+    sol = qpsolvers_solution(qp, z, y)
+    res = ResidualChecker(qp)(z, y)
+    assert np.isinf(qp.l).any() or np.isinf(qp.u).any()
+    assert res.primal == pytest.approx(sol.primal_residual(), rel=1e-12, abs=1e-9)
+    assert res.dual == pytest.approx(sol.dual_residual(), rel=1e-12, abs=1e-9)
+    assert res.gap == pytest.approx(sol.duality_gap(), rel=1e-12, abs=1e-6)
+    assert res.objective == pytest.approx(qp.objective(z), rel=1e-12)
+
+
+def test_non_finite_solution_is_never_within_tolerance(world):
+    qp = lmpc_qp(world, "paper")
+    z, y = np.zeros(qp.n), np.zeros(qp.m)
+    z[3] = np.nan
+    res = ResidualChecker(qp)(z, y)
+    assert np.isinf(res.primal) and not res.within(1.0)
+    z[3], y[5] = 0.0, np.inf
+    assert not ResidualChecker(qp)(z, y).within(1.0)
+
+
+def test_no_duals_are_not_credited(world):
+    qp = lmpc_qp(world, "safe")
+    res = ResidualChecker(qp)(np.zeros(qp.n), None)
+    assert np.isnan(res.dual) and np.isnan(res.gap) and not res.within(1.0)
+    assert res.primal > 0
