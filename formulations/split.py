@@ -17,19 +17,48 @@ import scipy.sparse as sp
 from formulations.qp import SparseQP
 
 
+class RowStack:
+    """Chosen rows of ``A``, stacked part after part with a sign per part, as one CSC matrix.
+
+    The pattern is fixed when built; :meth:`refresh` rewrites the values from the current
+    ``A.data`` with one gather. A row may appear in several parts (a double-sided row as
+    ``A z <= u`` and ``-A z <= -l``, say).
+    """
+
+    def __init__(self, A: sp.csc_matrix, parts: list[tuple[np.ndarray, float]]) -> None:
+        m, n = A.shape
+        col_of_entry = np.repeat(np.arange(n), np.diff(A.indptr))
+        rows, cols, positions, signs, offset = [], [], [], [], 0
+        for part_rows, sign in parts:
+            new_index = np.full(m, -1, dtype=np.int64)
+            new_index[part_rows] = offset + np.arange(part_rows.size)
+            kept = np.flatnonzero(new_index[A.indices] >= 0)
+            rows.append(new_index[A.indices[kept]])
+            cols.append(col_of_entry[kept])
+            positions.append(kept)
+            signs.append(np.full(kept.size, float(sign)))
+            offset += part_rows.size
+        r, c = np.concatenate(rows), np.concatenate(cols)
+        order = np.lexsort((r, c))
+        self._positions = np.concatenate(positions)[order]
+        self._signs = np.concatenate(signs)[order]
+        indptr = np.searchsorted(c[order], np.arange(n + 1)).astype(np.int32)
+        self.matrix = sp.csc_matrix(
+            (self._signs * A.data[self._positions], r[order].astype(np.int32), indptr),
+            shape=(offset, n),
+        )
+        self.positions = self._positions
+        """Where each stored entry comes from in ``A.data``."""
+
+    def refresh(self, A_data: np.ndarray) -> None:
+        """Rewrite the values from the current ``A.data``, in place."""
+        np.multiply(self._signs, A_data[self._positions], out=self.matrix.data)
+
+
 def _row_subset(A: sp.csc_matrix, rows: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
     """The rows ``rows`` (ascending) of ``A`` as CSC, and its data's positions in ``A.data``."""
-    new_index = np.full(A.shape[0], -1, dtype=np.int64)
-    new_index[rows] = np.arange(rows.size)
-    keep = new_index[A.indices] >= 0
-    positions = np.flatnonzero(keep)
-    col_of_entry = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
-    indptr = np.searchsorted(col_of_entry[keep], np.arange(A.shape[1] + 1)).astype(np.int32)
-    sub = sp.csc_matrix(
-        (A.data[positions].copy(), new_index[A.indices[keep]].astype(np.int32), indptr),
-        shape=(rows.size, A.shape[1]),
-    )
-    return sub, positions
+    stack = RowStack(A, [(rows, 1.0)])
+    return stack.matrix, stack.positions
 
 
 @dataclass(frozen=True)
@@ -48,13 +77,21 @@ class SplitQP:
 
 
 class Split:
-    """Canonical rows sorted into equalities, general inequalities and variable bounds."""
+    """Canonical rows sorted into equalities, general inequalities and variable bounds.
 
-    def __init__(self, qp: SparseQP) -> None:
+    With ``boxes=False`` the ``bounds`` rows count as general rows (for a solver that
+    would turn variable bounds into rows anyway, infinite ones included).
+    """
+
+    def __init__(self, qp: SparseQP, boxes: bool = True) -> None:
         layout, A = qp.layout, qp.A
         self.eq_rows = layout.rows_of_kind("equality")
-        self.box_rows = layout.rows_of_kind("bounds")
-        self.general_rows = layout.rows_of_kind("general")
+        if boxes:
+            self.box_rows = layout.rows_of_kind("bounds")
+            self.general_rows = layout.rows_of_kind("general")
+        else:
+            self.box_rows = np.zeros(0, dtype=np.intp)
+            self.general_rows = np.setdiff1d(np.arange(qp.m), self.eq_rows)
         self.n = qp.n
         self._eq, self._eq_pos = _row_subset(A, self.eq_rows)
         self._G, self._G_pos = _row_subset(A, self.general_rows)
@@ -110,19 +147,20 @@ class QpsolversProblem:
     h: np.ndarray
     A: sp.csc_matrix
     b: np.ndarray
-    lb: np.ndarray
-    ub: np.ndarray
+    lb: np.ndarray | None
+    ub: np.ndarray | None
 
 
 def to_qpsolvers(split: Split, qp: SparseQP) -> tuple[QpsolversProblem, np.ndarray, np.ndarray]:
     """Qpsolvers' form of ``qp``; also which general rows became the upper and lower parts.
 
     ``G`` stacks the general rows with a finite upper bound, then the negated rows with a
-    finite lower bound.
+    finite lower bound. Without variable bounds in the split, ``lb`` and ``ub`` are None.
     """
     s = split.split(qp)
     up, lo = np.flatnonzero(np.isfinite(s.h_u)), np.flatnonzero(np.isfinite(s.h_l))
     G = sp.vstack([s.G[up], -s.G[lo]], format="csc")
     h = np.concatenate([s.h_u[up], -s.h_l[lo]])
     P = qp.P_full()
-    return QpsolversProblem(P, s.q, G, h, s.A_eq, s.b, s.x_l, s.x_u), up, lo
+    lb, ub = (s.x_l, s.x_u) if split.box_rows.size else (None, None)
+    return QpsolversProblem(P, s.q, G, h, s.A_eq, s.b, lb, ub), up, lo

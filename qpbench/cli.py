@@ -18,7 +18,8 @@ from qpbench.controllers.receding import SOLVE_FIELDS
 from qpbench.errors import QPBenchError
 from qpbench.experiment import CONTROLLERS, LAPS, RunOptions, plan_cases, run_case
 from qpbench.results import ResultsWriter, metadata
-from qpbench.solvers import MODES, PROFILES, available, backend_class, known
+from qpbench.sim import LapLimits
+from qpbench.solvers import MODES, PROFILES, available, backend_class, known, resolve
 from qpbench.track import load_track
 from qpbench.world import CONSTRAINTS, World
 
@@ -38,6 +39,27 @@ def _choices(text: str, allowed: tuple[str, ...] | list[str], what: str) -> list
         if item not in allowed:
             raise UsageError(f"unknown {what[:-1]} '{item}' (choose from {', '.join(allowed)})")
     return list(dict.fromkeys(items))
+
+
+def _solvers(text: str) -> list[str]:
+    """Backend names, canonical; ``all`` is every installed backend."""
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise UsageError("--solvers needs at least one value")
+    names: list[str] = []
+    for item in items:
+        names.extend(available() if item == "all" else [resolve(item)])
+    return list(dict.fromkeys(names))
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
 
 
 def _positive_int(text: str) -> int:
@@ -72,9 +94,7 @@ def _settings(pairs: list[str]) -> dict[str, dict[str, Any]]:
         solver, dot, name = key.partition(".")
         if not sep or not dot or not solver or not name:
             raise UsageError(f"--set takes SOLVER.SETTING=VALUE, got '{pair}'")
-        if solver not in known():
-            raise UsageError(f"--set names unknown solver '{solver}'")
-        out.setdefault(solver, {})[name] = _setting_value(value)
+        out.setdefault(resolve(solver), {})[name] = _setting_value(value)
     return out
 
 
@@ -84,7 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"qpbench {__version__}")
     sub = parser.add_subparsers(dest="command")
     run = sub.add_parser("run", help="run the paper's experiment (the default subcommand)")
-    run.add_argument("--solvers", default="osqp", help="comma-separated backends (default osqp)")
+    run.add_argument("--solvers", default="osqp",
+                     help="comma-separated backends, 'qpsolvers:NAME' for the generic path, "
+                          "'all' for every installed one (default osqp)")
     run.add_argument("--controllers", default=",".join(CONTROLLERS),
                      help="lqr, mpc, lmpc (default all three)")
     run.add_argument("--track", default="paper", help="a bundled track name or a TOML file")
@@ -93,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--profiles", default="default", help=f"of {', '.join(PROFILES)}")
     run.add_argument("--constraints", default="safe",
                      help="track constraint form(s): paper, safe (default safe)")
+    run.add_argument("--max-excursion", type=_positive_float, default=LapLimits().max_excursion_m,
+                     metavar="M", help="a lap fails when the drone is M metres outside the "
+                                       f"tube (default {LapLimits().max_excursion_m})")
     run.add_argument("--set", action="append", default=[], metavar="SOLVER.KEY=VALUE",
                      help="a solver setting, repeatable")
     run.add_argument("--out", type=Path, default=Path("qpbench-results"),
@@ -104,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _run(args: argparse.Namespace, argv: list[str]) -> int:
     controllers = _choices(args.controllers, CONTROLLERS, "controllers")
-    solvers = _choices(args.solvers, known(), "solvers")
+    solvers = _solvers(args.solvers)
     modes = _choices(args.modes, MODES, "modes")
     profiles = _choices(args.profiles, PROFILES, "profiles")
     forms = _choices(args.constraints, CONSTRAINTS, "constraints")
@@ -118,7 +143,8 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
                        track.name)
     writer = ResultsWriter(args.out, metadata(["qpbench", *argv], versions), SOLVE_FIELDS)
-    options = RunOptions(laps=args.laps, settings=settings)
+    options = RunOptions(laps=args.laps, settings=settings,
+                         limits=LapLimits(max_excursion_m=args.max_excursion))
     for case in cases:
         run = run_case(world, case, options, on_lap=None if args.quiet else _progress)
         writer.add(run.entry, run.rows, run.traces)
@@ -152,16 +178,31 @@ def _case_line(entry: dict[str, Any]) -> str:
 
 def _list() -> int:
     installed = set(available())
+    rows = [("backend", "version", "modes", "warm start", "update", "data", "install")]
     for name in known():
-        cls = backend_class(name) if name in installed else None
-        if cls is None:
-            print(f"{name:10s} not installed")
+        if name not in installed:
+            rows.append((name, "not installed", "", "", "", "", _install_hint(name)))
             continue
+        cls = backend_class(name)
         caps = cls.capabilities
         warm = "primal+dual" if caps.warm_dual else "primal" if caps.warm_primal else "no"
-        print(f"{name:10s} {cls.version():10s} modes={','.join(caps.modes)} warm_start={warm} "
-              f"update={''.join(sorted(caps.update)) or '-'} duals={'yes' if caps.duals else 'no'}")
+        rows.append((name, cls.version(), ",".join(caps.modes), warm,
+                     "".join(sorted(caps.update)) or "-", "sparse" if caps.sparse else "dense",
+                     "installed"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for row in rows:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
+    print("a plain qpsolvers name without a native backend (scs) picks 'qpsolvers:scs'")
     return 0
+
+
+def _install_hint(name: str) -> str:
+    """What installs a backend that is missing."""
+    try:
+        backend_class(name)
+    except QPBenchError as exc:
+        return str(exc).split(": ", 1)[-1]
+    return ""
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,10 @@ class ConfigError(QPBenchError, ValueError):
     """A setting, option or parameter is out of its allowed set or range."""
 
 
+class Unsupported(ConfigError):
+    """A valid combination that a backend cannot honour (a mode, a profile, a problem)."""
+
+
 class TrackError(QPBenchError, ValueError):
     """A track definition is malformed or geometrically invalid."""
 

@@ -20,8 +20,8 @@ from qpbench.controllers.mpc import MPCParameters
 from qpbench.controllers.receding import SOLVE_FIELDS, CaseStopped, RecedingController
 from qpbench.controllers.safe_set import LMPCParameters, SafeSet
 from qpbench.drone import INPUT_BOUND
-from qpbench.errors import QPBenchError
-from qpbench.sim import LapResult, fly_lap
+from qpbench.errors import QPBenchError, Unsupported
+from qpbench.sim import LapLimits, LapResult, fly_lap
 from qpbench.solvers import make_backend
 from qpbench.stats import summary
 from qpbench.world import ConstraintForm, World
@@ -57,6 +57,8 @@ class RunOptions:
     laps: int = LAPS
     settings: dict[str, dict[str, Any]] = field(default_factory=dict)
     """Per-solver settings (``--set osqp.max_iter=20000``)."""
+    limits: LapLimits = LapLimits()
+    """When an unfinished lap is ended as failed."""
 
 
 def plan_cases(
@@ -105,6 +107,8 @@ def run_case(
                 break
     except CaseStopped as exc:
         status, error = "failed", f"lap {len(laps) + 1}: {exc}"
+    except Unsupported as exc:
+        status, error = "unsupported", str(exc)
     except QPBenchError as exc:
         status, error = "failed", str(exc)
     except Exception as exc:  # the harness boundary: a crash becomes a result
@@ -127,7 +131,8 @@ def _fly(world: World, case: Case, options: RunOptions):  # type: ignore[no-unty
     if case.controller == "mpc":
         params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
         controller = RecedingController(params, backend)
-        yield fly_lap(world.model, world.waypoints, controller), controller.records
+        yield fly_lap(world.model, world.waypoints, controller, limits=options.limits), \
+            controller.records
         return
     previous = world.lqr_lap
     extra = world.K + world.N
@@ -135,12 +140,26 @@ def _fly(world: World, case: Case, options: RunOptions):  # type: ignore[no-unty
         safe_set = SafeSet.from_lap(previous.log.x, previous.log.u, previous.steps, world.waypoints,
                                     margin=form.margin)
         controller = RecedingController(LMPCParameters(formulation, safe_set), backend)  # type: ignore[arg-type]
-        previous = fly_lap(world.model, world.waypoints, controller, extra_steps=extra)
+        previous = fly_lap(world.model, world.waypoints, controller, extra_steps=extra,
+                           limits=options.limits)
         yield previous, controller.records
 
 
+_COL = {name: i for i, name in enumerate(SOLVE_FIELDS)}
+
+
+def failure_kind(reason: str) -> str:
+    """The reason of a failed solve without its numbers, for counting."""
+    return reason.split(" (")[0].split(":")[0]
+
+
 def _lap_entry(number: int, lap: LapResult, records: list[tuple]) -> dict[str, Any]:
-    in_lap = [r for r in records if r[0] < lap.steps]
+    in_lap = [r for r in records if r[_COL["step"]] < lap.steps]
+    failed = [r for r in in_lap if not r[_COL["ok"]]]
+    kinds: dict[str, int] = {}
+    for r in failed:
+        kind = failure_kind(r[_COL["reason"]])
+        kinds[kind] = kinds.get(kind, 0) + 1
     u = lap.log.u[: lap.steps]
     over_u = np.maximum(np.abs(u) - INPUT_BOUND, 0.0).max(initial=0.0)
     return {
@@ -155,8 +174,11 @@ def _lap_entry(number: int, lap: LapResult, records: list[tuple]) -> dict[str, A
         "steps_outside": lap.steps_outside,
         "max_input_violation": float(over_u),
         "solves": len(in_lap),
-        "solver_failures": sum(1 for r in in_lap if not r[2]),
-        "solves_outside_tolerance": sum(1 for r in in_lap if r[1] == "solved" and not r[2]),
+        "solver_failures": len(failed),
+        "solves_outside_tolerance": sum(1 for r in failed
+                                        if r[_COL["reason"]].startswith("residuals")),
+        "failures_by_reason": kinds,
+        "max_failure_streak": max((r[_COL["streak"]] for r in in_lap), default=0),
         "reason": lap.reason,
     }
 

@@ -22,6 +22,31 @@ MAX_LAP_STEPS = 6000
 """Steps (300 s) after which a lap that has not finished is ended as failed."""
 
 
+@dataclass(frozen=True)
+class LapLimits:
+    """When an unfinished lap is ended as failed, with its reason.
+
+    A lap fails when it has not finished after ``max_steps``, when the drone is more
+    than ``max_excursion_m`` outside the tube, or when its progress along the centreline
+    over the last ``stall_steps`` is less than ``stall_m``. The tube of the paper's track
+    is 15 m wide; an exact solve of the paper's formulation leaves it by up to 2.4 m.
+    """
+
+    max_steps: int = MAX_LAP_STEPS
+    max_excursion_m: float = 5.0
+    stall_steps: int = 200
+    stall_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_steps", "stall_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"LapLimits.{name} must be at least 1, got {getattr(self, name)}")
+        for name in ("max_excursion_m", "stall_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"LapLimits.{name} must be finite and >= 0, got {value}")
+
+
 class Controller(Protocol):
     """What the simulation needs of a controller."""
 
@@ -87,35 +112,53 @@ def fly_lap(
     waypoints: Waypoints,
     controller: Controller,
     extra_steps: int = 0,
-    max_steps: int = MAX_LAP_STEPS,
+    limits: LapLimits = LapLimits(),
 ) -> LapResult:
     """Fly one lap from rest at the origin, then ``extra_steps`` beyond the finish."""
-    total = max_steps + extra_steps
+    total = limits.max_steps + extra_steps
     xs = np.zeros((total + 1, N_STATES))
     us = np.zeros((total, N_INPUTS))
     coords = np.zeros((total + 1, 3))
-    length = waypoints.length
+    progress = np.zeros(total + 1)
+    length, (half_l, half_n) = waypoints.length, waypoints.bound
     controller.reset()
-    progress, hint, finish = 0.0, 0, None
+    hint, finish, reason = 0, None, ""
     coords[0] = waypoints.project_one(xs[0, POSITION], 0)[:3]
     k = 0
-    while k < total and (finish is None or k < finish + extra_steps):
-        if finish is None and k >= max_steps:
+    while finish is None or k < finish + extra_steps:
+        if finish is None and k >= limits.max_steps:
+            reason = f"no finish within {k} steps"
             break
         us[k] = controller.control(xs[k])
         xs[k + 1] = model.step(xs[k], us[k])
         s, e_l, e_n, hint = waypoints.project_one(xs[k + 1, POSITION], hint)
-        progress += (s - coords[k, 0] + length / 2) % length - length / 2
+        progress[k + 1] = progress[k] + (s - coords[k, 0] + length / 2) % length - length / 2
         coords[k + 1] = (s, e_l, e_n)
         k += 1
-        if finish is None and progress >= length:
-            finish = k
-    return _result(waypoints, xs[: k + 1], us[:k], coords[: k + 1], finish, k)
+        if finish is None:
+            if progress[k] >= length:
+                finish = k
+            else:
+                excursion = max(abs(e_l) - half_l, abs(e_n) - half_n)
+                reason = _lap_failure(limits, k, progress, excursion)
+                if reason:
+                    break
+    return _result(waypoints, xs[: k + 1], us[:k], coords[: k + 1], finish, k, reason)
+
+
+def _lap_failure(limits: LapLimits, k: int, progress: np.ndarray, excursion: float) -> str:
+    """Why the unfinished lap must end at step ``k``, or "" when it goes on."""
+    if excursion > limits.max_excursion_m:
+        return f"left the tube by {excursion:.2f} m at step {k} (limit {limits.max_excursion_m} m)"
+    if k > limits.stall_steps and progress[k] - progress[k - limits.stall_steps] < limits.stall_m:
+        return (f"stalled: less than {limits.stall_m} m of progress in {limits.stall_steps} "
+                f"steps, at step {k}")
+    return ""
 
 
 def _result(
     waypoints: Waypoints, xs: np.ndarray, us: np.ndarray, coords: np.ndarray,
-    finish: int | None, flown: int,
+    finish: int | None, flown: int, reason: str,
 ) -> LapResult:
     over = np.maximum(np.abs(coords[:, 1:]) - waypoints.bound, 0.0)
     inside = ~np.any(over > 0, axis=1)
@@ -126,7 +169,6 @@ def _result(
         t=np.arange(len(xs)) * DT, x=xs, u=us, s=coords[:, 0], e_l=coords[:, 1],
         e_n=coords[:, 2], speed=speed, inside=inside,
     )
-    reason = "" if finish is not None else f"no finish within {flown} steps"
     return LapResult(
         completed=finish is not None,
         steps=steps,

@@ -1,4 +1,4 @@
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -7,9 +7,10 @@ from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, W
 from qpbench.controllers.receding import SOLVE_FIELDS, CaseStopped, RecedingController
 from qpbench.controllers.safe_set import LMPCParameters, SafeSet
 from qpbench.drone import INPUT_BOUND
-from qpbench.errors import ConfigError
+from qpbench.errors import ConfigError, SolverNotAvailable, Unsupported
 from qpbench.metrics import ResidualChecker
-from qpbench.solvers import Status, available, backend_class, known, make_backend
+from qpbench.solvers import Status, available, backend_class, known, make_backend, resolve
+from qpbench.solvers.profiles import TOLERANCE_SETTINGS
 from qpbench.track import load_track
 from qpbench.world import ConstraintForm, World
 
@@ -24,10 +25,18 @@ class Tol:
     """LMPC sequence: |f - f_ref| / |f_ref|; OSQP's default stops ~0.3 % off the optimum."""
 
 
-TOL = {"osqp": Tol(residual=1e-3, solution=5e-3, objective=1e-2),
-       "piqp": Tol(residual=1e-7, solution=1e-7, objective=1e-7)}
+_TOL = {"osqp": Tol(residual=1e-3, solution=5e-3, objective=1e-2),
+        "piqp": Tol(residual=1e-7, solution=1e-7, objective=1e-7),
+        "clarabel": Tol(residual=1e-7, solution=1e-6, objective=1e-7),
+        "proxqp": Tol(residual=1e-3, solution=5e-3, objective=1e-2)}
+"""Per solver (qpsolvers' names), at its default settings, native and generic alike."""
+DEFAULT_TOL = Tol(residual=1e-3, solution=5e-3, objective=1e-2)
 INSTALLED = set(available())
 needs_piqp = pytest.mark.skipif("piqp" not in INSTALLED, reason="piqp is not installed")
+
+
+def tol_of(name):
+    return _TOL.get(backend_class(name).solver, DEFAULT_TOL)
 
 
 def _installed(name):
@@ -41,6 +50,9 @@ def _modes(name):
 BACKENDS = [pytest.param(name, marks=_installed(name)) for name in known()]
 BACKEND_MODES = [pytest.param(name, mode, marks=_installed(name), id=f"{name}-{mode}")
                  for name in known() for mode in _modes(name)]
+NATIVE_MODES = [p for p in BACKEND_MODES if ":" not in p.values[0]]
+GENERIC_TWINS = [pytest.param(f"qpsolvers:{s}", marks=_installed(f"qpsolvers:{s}"))
+                 for s in ("clarabel", "osqp", "piqp", "proxqp")]
 
 
 @dataclass(frozen=True)
@@ -127,7 +139,7 @@ def test_known_solutions(name, mode, problem):
     P, steps, rows = PROBLEMS[problem]()
     qp = small_qp(P, steps, rows)
     backend = make_backend(name, qp, mode=mode)
-    checker, tol = ResidualChecker(qp), TOL[name]
+    checker, tol = ResidualChecker(qp), tol_of(name)
     hint = WarmStart(np.zeros(qp.n), np.zeros(qp.m))
     for i, step in enumerate(steps):
         update = to_update(qp, step)
@@ -157,7 +169,7 @@ def test_dual_sign_convention(name, mode):
     assert np.allclose((qp.A @ step.z)[lower], qp.l[lower])
     assert np.all(result.y[upper] > 0) and np.all(result.y[lower] < 0)
     checker = ResidualChecker(qp)
-    assert checker(result.x, result.y).dual_rel <= TOL[name].residual
+    assert checker(result.x, result.y).dual_rel <= tol_of(name).residual
     assert checker(result.x, -result.y).dual_rel > 0.1
 
 
@@ -210,11 +222,11 @@ def recorded(world):
 
 @needs_piqp
 @pytest.mark.parametrize("form", ["paper", "safe"])
-@pytest.mark.parametrize(("name", "mode"), BACKEND_MODES)
+@pytest.mark.parametrize(("name", "mode"), NATIVE_MODES)
 def test_recorded_lmpc_sequence(recorded, name, mode, form):
     f, seq, reference = recorded[form]
     backend = make_backend(name, f.qp, mode=mode)
-    checker, tol = ResidualChecker(f.qp), TOL[name]
+    checker, tol = ResidualChecker(f.qp), tol_of(name)
     z = y = None
     for (update, advance), want in zip(seq, reference):
         f.qp.apply(update)
@@ -229,27 +241,62 @@ def test_recorded_lmpc_sequence(recorded, name, mode, form):
 
 @pytest.mark.parametrize("name", BACKENDS)
 def test_unknown_options_rejected(name):
-    qp = small_qp(*box_problem())
-    for kwargs, match in (({"settings": {"bogus": 1}}, "bogus"), ({"mode": "lukewarm"}, "mode"),
-                          ({"profile": "ultra"}, "profile")):
+    qp, cls = small_qp(*box_problem()), backend_class(name)
+    mode = cls.capabilities.modes[-1]
+    cases = [({"mode": "lukewarm"}, "mode"), ({"profile": "ultra"}, "profile")]
+    if getattr(cls, "twin", cls) is not None:  # natives, and generic paths with a native twin
+        cases.append(({"settings": {"bogus": 1}}, "bogus"))
+    for kwargs, match in cases:
         with pytest.raises(ConfigError, match=match):
-            make_backend(name, qp, **kwargs)
-    assert make_backend(name, qp, profile="high").solver_settings["eps_abs"] == 1e-9
-    chosen = make_backend(name, qp, profile="high", settings={"eps_abs": 1e-5})
-    assert chosen.solver_settings["eps_abs"] == 1e-5
+            make_backend(name, qp, **{"mode": mode, **kwargs})
+    table = TOLERANCE_SETTINGS.get(cls.solver)
+    if table is None:
+        with pytest.raises(Unsupported, match="profile 'high' is unsupported"):
+            make_backend(name, qp, mode=mode, profile="high")
+        return
+    settings = make_backend(name, qp, mode=mode, profile="high").solver_settings
+    assert {k: settings[k] for k in table} == {k: 1e-9 if v == "abs" else 0.0
+                                               for k, v in table.items()}
+    if table:
+        first = next(iter(table))
+        chosen = make_backend(name, qp, mode=mode, profile="high", settings={first: 1e-5})
+        assert chosen.solver_settings[first] == 1e-5  # the user's own settings come last
 
 
 def test_unknown_solver_lists_known_ones():
     with pytest.raises(ConfigError) as err:
-        make_backend("gurobi", small_qp(*box_problem()))
-    assert "gurobi" in str(err.value) and all(name in str(err.value) for name in known())
+        make_backend("nosuch", small_qp(*box_problem()))
+    assert "unknown solver 'nosuch'" in str(err.value)
+    assert all(name in str(err.value) for name in known())
 
 
-@needs_piqp
-def test_piqp_refuses_warm_mode():
-    assert "warm" not in backend_class("piqp").capabilities.modes
-    with pytest.raises(ConfigError, match="warm"):
-        make_backend("piqp", small_qp(*box_problem()), mode="warm")
+def test_plain_names_pick_native_backends_first():
+    assert resolve("osqp") == "osqp" and resolve("proxqp") == "proxsuite"
+    assert resolve("scs") == "qpsolvers:scs" and resolve("qpsolvers:osqp") == "qpsolvers:osqp"
+    with pytest.raises(ConfigError, match="unknown solver 'qpsolvers:nosuch'"):
+        backend_class("qpsolvers:nosuch")
+
+
+@pytest.mark.parametrize("name", [n for n in known() if n not in INSTALLED])
+def test_missing_solvers_say_how_to_install_them(name):
+    with pytest.raises(SolverNotAvailable, match="is not installed: (pip install|not on PyPI)"):
+        backend_class(name)
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_modes_a_backend_cannot_honour_are_unsupported(name):
+    caps = backend_class(name).capabilities
+    for mode in ("cold", "warm", "hot"):
+        if mode in caps.modes:
+            continue
+        with pytest.raises(Unsupported, match=f"{name} cannot run in mode '{mode}'"):
+            make_backend(name, small_qp(*box_problem()), mode=mode)
+    assert ("warm" in caps.modes) == caps.warm_primal
+
+
+def test_interior_point_solvers_have_no_warm_mode():
+    for name in {"piqp", "clarabel"} & INSTALLED:
+        assert backend_class(name).capabilities.modes == ("cold", "hot")
 
 
 def fly(controller, world, steps=5):
@@ -290,7 +337,10 @@ def test_controller_falls_back_on_shifted_plan(world):
     backend = flaky_piqp(params.formulation.qp, good_solves=1)
     inputs, records = fly(RecedingController(params, backend), world)
     assert records[0]["ok"] and records[0]["status"] == "solved"
+    assert records[0]["reason"] == "" and records[0]["streak"] == 0
     assert all(not r["ok"] and r["status"] == "error" for r in records[1:])
+    assert all(r["reason"] == "status error: RuntimeError: solver crashed" for r in records[1:])
+    assert [r["streak"] for r in records] == [0, 1, 2, 3, 4]
     plan = params.formulation.inputs(backend.first)
     for k, u in enumerate(inputs):
         np.testing.assert_array_equal(u, plan[k])
@@ -316,3 +366,45 @@ def test_mpc_stops_without_a_plan(world):
     with pytest.raises(CaseStopped, match="solver crashed"):
         controller.control(world.lqr_lap.log.x[0])
     assert controller.records == []
+
+
+class Rigged:
+    """A backend whose answers are scripted: the real solve, then a tampered copy of it."""
+
+    def __init__(self, backend, tamper):
+        self.backend, self.tamper, self.accept_tolerance = backend, tamper, 1e-3
+
+    def solve(self, update, hint):
+        return self.tamper(self.backend.solve(update, hint))
+
+
+@needs_piqp
+@pytest.mark.parametrize(("tamper", "reason"), [
+    (lambda r: replace(r, x=r.x + 1.0), "residuals outside 0.001 (primal"),
+    (lambda r: replace(r, status=Status.MAX_ITER), "status max_iter"),
+    (lambda r: replace(r, status=Status.TIME_LIMIT), "status time_limit"),
+    (lambda r: replace(r, x=None, y=None), "no solution returned"),
+    (lambda r: replace(r, x=np.full_like(r.x, np.nan)), "residuals outside"),
+])
+def test_every_kind_of_failure_is_recorded_with_its_reason(world, tamper, reason):
+    params = lmpc_params(world)
+    piqp = make_backend("piqp", params.formulation.qp)
+    good = RecedingController(params, piqp)
+    good.control(world.lqr_lap.log.x[0])  # a plan to fall back on
+    controller = RecedingController(params, Rigged(piqp, tamper))
+    controller._z, controller._y = good._z, good._y
+    u = controller.control(world.lqr_lap.log.x[1])
+    (record,) = [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    assert not record["ok"] and record["reason"].startswith(reason) and record["streak"] == 1
+    shifted = params.formulation.warm_start(good._z, good._y, 1)
+    np.testing.assert_array_equal(u, params.formulation.inputs(shifted.x)[0])
+
+
+@needs_piqp
+def test_a_solver_without_duals_is_judged_on_its_primal_residual(world):
+    params = lmpc_params(world)
+    piqp = make_backend("piqp", params.formulation.qp)
+    controller = RecedingController(params, Rigged(piqp, lambda r: replace(r, y=None)))
+    controller.control(world.lqr_lap.log.x[0])
+    (record,) = [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    assert record["ok"] and np.isnan(record["dual_residual"]) and np.isnan(record["duality_gap"])

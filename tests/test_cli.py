@@ -5,6 +5,7 @@ import pytest
 from qpbench.cli import main
 from qpbench.errors import QPBenchError
 from qpbench.results import FORMAT, VERSION, load_results
+from qpbench.solvers import available, known
 
 
 def test_lqr_run_writes_the_results_contract(tmp_path, capsys):
@@ -85,4 +86,12 @@ def test_load_results_rejects_bad_files(tmp_path, content, message):
 def test_list_shows_installed_backends(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
-    assert "osqp" in out and "piqp" in out and "modes=" in out
+    lines = {line.split()[0]: line for line in out.splitlines()[1:-1]}
+    for name in ("clarabel", "osqp", "piqp", "proxsuite"):
+        assert "installed" in lines[name] and "cold" in lines[name]
+    assert "cold,warm,hot" in lines["osqp"] and "primal+dual" in lines["osqp"]
+    assert set(lines) == set(known())
+    missing = [name for name in known() if name not in available()]
+    for name in missing:
+        assert "not installed" in lines[name]
+        assert "pip install" in lines[name] or "not on PyPI" in lines[name]

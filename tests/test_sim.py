@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from qpbench.controllers.lqr import LQRController, affine_lqr
-from qpbench.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel
-from qpbench.sim import LapResult, fly_lap
+from qpbench.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel, S, U
+from qpbench.sim import LapLimits, LapResult, fly_lap
 from qpbench.track import load_track
 from qpbench.waypoints import Waypoints
 
@@ -115,7 +115,7 @@ def test_extra_steps_extend_the_log_not_the_lap(model, waypoints, gain, lap):
 
 def test_hover_forever_does_not_finish(model, waypoints):
     hover = Hover(model)
-    result = fly_lap(model, waypoints, hover, max_steps=200)
+    result = fly_lap(model, waypoints, hover, limits=LapLimits(max_steps=200, stall_steps=200))
     assert not result.completed
     assert result.steps == 200
     assert "200 steps" in result.reason
@@ -126,7 +126,7 @@ def test_hover_forever_does_not_finish(model, waypoints):
 
 
 def test_hover_with_extra_steps_still_stops_at_max_steps(model, waypoints):
-    result = fly_lap(model, waypoints, Hover(model), extra_steps=30, max_steps=50)
+    result = fly_lap(model, waypoints, Hover(model), extra_steps=30, limits=LapLimits(max_steps=50))
     assert not result.completed
     assert len(result.log.u) == 50
     assert result.reason == "no finish within 50 steps"
@@ -141,3 +141,37 @@ def test_lqr_lap_is_deterministic(model, waypoints, gain, lap):
                                       err_msg=f.name)
     summary = [f.name for f in dataclasses.fields(LapResult) if f.name != "log"]
     assert [getattr(again, n) for n in summary] == [getattr(lap, n) for n in summary]
+
+
+class Climb(Hover):
+    """Hover thrust plus a little more: the drone rises straight out of the tube."""
+
+    def __init__(self, model):
+        super().__init__(model)
+        self.u = self.u.copy()
+        self.u[U.THRUST] += 2.0
+
+
+def test_a_lap_that_stops_making_progress_fails(model, waypoints):
+    result = fly_lap(model, waypoints, Hover(model), limits=LapLimits(max_steps=1000))
+    assert not result.completed
+    assert result.steps == 201 and len(result.log.u) == 201
+    assert result.reason.startswith("stalled: less than 1.0 m of progress in 200 steps")
+
+
+def test_a_lap_that_leaves_the_tube_fails(model, waypoints):
+    result = fly_lap(model, waypoints, Climb(model), limits=LapLimits(max_excursion_m=2.0))
+    assert not result.completed
+    assert result.reason.startswith("left the tube by 2.")
+    assert "limit 2.0 m" in result.reason
+    above = result.log.x[-1, S.X3] - waypoints.bound[1]
+    assert 2.0 < above < 2.5  # it stopped at the first step beyond the limit
+    assert result.max_vertical_m == pytest.approx(above, abs=1e-9)
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("max_steps", 0), ("stall_steps", -1), ("max_excursion_m", np.nan), ("stall_m", -1.0),
+])
+def test_lap_limits_are_validated(field, value):
+    with pytest.raises(ValueError, match=f"LapLimits.{field}"):
+        LapLimits(**{field: value})

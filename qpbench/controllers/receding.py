@@ -3,16 +3,20 @@
 Each step the controller asks its :class:`StepParameters` (MPC's target and tube, or
 LMPC's safe set and tube) to write the step's values into the formulation's QP, shifts
 the previous solution into a warm-start hint, lets the backend solve, checks the solution
-itself, and applies the first input. A failed solve (status not solved, or residuals
-outside the tolerance) falls back on the shifted previous plan; without one, the case
-stops, unless the parameters know a plan to start from (LMPC: the previous lap itself).
-The controller times the backend call apart from its own work (the overhead).
+itself, and applies the first input.
+
+A solve fails when the backend raises, reports a status other than solved (a time limit
+included), returns no solution, or returns one whose relative residuals are outside the
+profile's tolerance; a solver that returns no duals is judged on its primal residual and
+its dual residual is left empty (not credited). A failed step is recorded with its reason
+and applies the shifted previous plan; without one the case stops, unless the parameters
+know a plan to start from (LMPC: the previous lap itself). Consecutive failures are
+counted as a streak. The controller times the backend call apart from its own work.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -24,9 +28,10 @@ from qpbench.metrics import ResidualChecker, Residuals
 from qpbench.solvers import Backend, SolveResult, Status
 
 SOLVE_FIELDS = (
-    "step", "status", "ok", "iterations", "setup_ns", "update_ns", "solve_ns", "call_ns",
-    "overhead_ns", "solver_time_s", "objective", "primal_residual", "dual_residual",
-    "duality_gap", "primal_residual_rel", "dual_residual_rel", "duality_gap_rel",
+    "step", "status", "ok", "reason", "streak", "iterations", "setup_ns", "update_ns",
+    "solve_ns", "call_ns", "overhead_ns", "solver_time_s", "objective", "primal_residual",
+    "dual_residual", "duality_gap", "primal_residual_rel", "dual_residual_rel",
+    "duality_gap_rel",
 )
 """Columns of the per-solve record."""
 
@@ -50,23 +55,17 @@ class StepParameters(Protocol):
         """A known solution to start from before any solve succeeded, if there is one."""
 
 
-@dataclass(frozen=True)
-class Tolerance:
-    """When the harness accepts a solution: relative residuals within ``tol``."""
-
-    tol: float = 1e-3
-
-
 class RecedingController:
     """Solve, check and apply the first input, one QP per step."""
 
     def __init__(
-        self, params: StepParameters, backend: Backend, tolerance: Tolerance | None = None
+        self, params: StepParameters, backend: Backend, tolerance: float | None = None
     ) -> None:
         self.params = params
         self.formulation = params.formulation
         self.backend = backend
-        self.tolerance = tolerance or Tolerance()
+        self.tolerance = backend.accept_tolerance if tolerance is None else tolerance
+        """Relative residual within which the harness accepts a solution."""
         self.checker = ResidualChecker(self.formulation.qp)
         self.records: list[tuple] = []
         self._x0 = self.formulation.horizon.x.view(np.arange(self.formulation.qp.n))[0]
@@ -78,6 +77,7 @@ class RecedingController:
         self._z: np.ndarray | None = None
         self._y: np.ndarray | None = None
         self._step = 0
+        self._streak = 0
 
     @property
     def plan(self) -> np.ndarray | None:
@@ -103,23 +103,37 @@ class RecedingController:
             result = SolveResult(Status.ERROR, None, None, 0, message=message)
         t2 = time.perf_counter_ns()
         res = None if result.x is None else self.checker(result.x, result.y)
-        ok = result.status is Status.SOLVED and res is not None and res.within(self.tolerance.tol)
-        if ok:
-            self._z, self._y = result.x, result.y
+        reason = self._failure(result, res)
+        if not reason:
+            self._z, self._y, self._streak = result.x, result.y, 0
         elif hint is not None:
-            self._z, self._y = hint.x, hint.y
+            self._z, self._y, self._streak = hint.x, hint.y, self._streak + 1
         else:
-            raise CaseStopped(f"first solve failed ({result.message or result.status.value}) "
-                              "with no plan to fall back on")
+            raise CaseStopped(f"first solve failed ({reason}) with no plan to fall back on")
         u = self.formulation.inputs(self._z)[0].copy()
         t3 = time.perf_counter_ns()
-        self.records.append(_record(self._step, result, res, ok, t2 - t1, t1 - t0 + t3 - t2))
+        self.records.append(
+            _record(self._step, result, res, reason, self._streak, t2 - t1, t1 - t0 + t3 - t2)
+        )
         self._step += 1
         return u
 
+    def _failure(self, result: SolveResult, res: Residuals | None) -> str:
+        """Why the step's solution cannot be applied, or "" when it can."""
+        if result.status is not Status.SOLVED:
+            detail = f": {result.message}" if result.status is Status.ERROR else ""
+            return f"status {result.status.value}{detail}"
+        if res is None:
+            return "no solution returned"
+        tol = self.tolerance
+        if res.primal_rel <= tol and (result.y is None or res.dual_rel <= tol):
+            return ""
+        return f"residuals outside {tol:g} (primal {res.primal_rel:.1e}, dual {res.dual_rel:.1e})"
+
 
 def _record(
-    step: int, r: SolveResult, res: Residuals | None, ok: bool, call_ns: int, overhead_ns: int
+    step: int, r: SolveResult, res: Residuals | None, reason: str, streak: int, call_ns: int,
+    overhead_ns: int,
 ) -> tuple:
     """One row of :data:`SOLVE_FIELDS`."""
     nan = float("nan")
@@ -127,5 +141,5 @@ def _record(
     accuracy = (nan,) * 7 if res is None else (
         res.objective, res.primal, res.dual, res.gap, res.primal_rel, res.dual_rel, res.gap_rel
     )
-    return (step, r.status.value, ok, r.iterations, r.setup_ns, r.update_ns, r.solve_ns,
-            call_ns, overhead_ns, solver_time, *accuracy)
+    return (step, r.status.value, not reason, reason, streak, r.iterations, r.setup_ns,
+            r.update_ns, r.solve_ns, call_ns, overhead_ns, solver_time, *accuracy)

@@ -10,13 +10,17 @@ import importlib
 from dataclasses import dataclass
 from typing import Any
 
+import qpsolvers
+
 from formulations.qp import SparseQP
 from qpbench.errors import ConfigError, SolverNotAvailable
-from qpbench.solvers.base import MODES, PROFILES, Backend, Capabilities, SolveResult, Status
+from qpbench.solvers.base import MODES, Backend, Capabilities, SolveResult, Status
+from qpbench.solvers.profiles import PROFILES
+from qpbench.solvers.qpsolvers_ import PREFIX, generic_backend, install_hint, qpsolvers_names
 
 __all__ = [
     "MODES", "PROFILES", "Backend", "BackendInfo", "Capabilities", "SolveResult", "Status",
-    "available", "backend_class", "known", "make_backend",
+    "available", "backend_class", "known", "make_backend", "resolve",
 ]
 
 
@@ -33,19 +37,44 @@ class BackendInfo:
 _KNOWN = {
     info.name: info
     for info in (
+        BackendInfo("clarabel", "qpbench.solvers.clarabel_", "ClarabelBackend",
+                    "pip install clarabel"),
         BackendInfo("osqp", "qpbench.solvers.osqp_", "OSQPBackend", "pip install osqp"),
         BackendInfo("piqp", "qpbench.solvers.piqp_", "PIQPBackend", "pip install piqp"),
+        BackendInfo("proxsuite", "qpbench.solvers.proxsuite_", "ProxsuiteBackend",
+                    "pip install proxsuite"),
     )
 }
 
 
+NATIVE_SOLVER = {"clarabel": "clarabel", "osqp": "osqp", "piqp": "piqp", "proxsuite": "proxqp"}
+"""Each native backend's solver name in qpsolvers."""
+ALIASES = {"proxqp": "proxsuite"}
+"""Plain qpsolvers names that pick a native backend of another name."""
+
+
 def known() -> list[str]:
-    """Names of every backend qpbench knows, installed or not."""
-    return sorted(_KNOWN)
+    """Names of every backend qpbench knows, installed or not.
+
+    The native backends, then ``qpsolvers:NAME`` for every solver qpsolvers has an
+    interface for. A plain qpsolvers name with no native backend (``scs``) is the
+    generic backend too, and is accepted though not listed twice.
+    """
+    return sorted(_KNOWN) + [PREFIX + name for name in qpsolvers_names()]
+
+
+def resolve(name: str) -> str:
+    """The canonical backend name of ``name``: native when there is one, else generic."""
+    name = ALIASES.get(name, name)
+    if name in _KNOWN or name.startswith(PREFIX):
+        return name
+    if name in qpsolvers_names():
+        return PREFIX + name
+    raise ConfigError(f"unknown solver '{name}' (known: {', '.join(known())})")
 
 
 def backend_class(name: str) -> type[Backend]:
-    """The backend class for ``name``.
+    """The backend class for ``name`` (see :func:`resolve`).
 
     Raises
     ------
@@ -55,15 +84,27 @@ def backend_class(name: str) -> type[Backend]:
         When the solver's package is not installed (the message says how to install it).
 
     """
-    info = _KNOWN.get(name)
-    if info is None:
-        raise ConfigError(f"unknown solver '{name}' (known: {', '.join(known())})")
+    name = resolve(name)
+    if name.startswith(PREFIX):
+        return _generic(name[len(PREFIX):])
+    info = _KNOWN[name]
     try:
         module = importlib.import_module(info.module)
     except ImportError as exc:
         raise SolverNotAvailable(f"solver '{name}' is not installed: {info.install}") from exc
     cls: type[Backend] = getattr(module, info.cls)
     return cls
+
+
+def _generic(solver: str) -> type[Backend]:
+    if solver not in qpsolvers_names():
+        raise ConfigError(f"unknown solver '{PREFIX}{solver}' (qpsolvers knows: "
+                          f"{', '.join(qpsolvers_names())})")
+    if solver not in qpsolvers.available_solvers:
+        raise SolverNotAvailable(f"solver '{PREFIX}{solver}' is not installed: "
+                                 f"{install_hint(solver)}")
+    twin = next((n for n, s in NATIVE_SOLVER.items() if s == solver), None)
+    return generic_backend(solver, None if twin is None else backend_class(twin))
 
 
 def available() -> list[str]:

@@ -27,13 +27,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from formulations.qp import QPUpdate, SparseQP, WarmStart
-from qpbench.errors import ConfigError
+from qpbench.errors import ConfigError, Unsupported
+from qpbench.solvers.profiles import accept_tolerance, check_profile, profile_settings
 
 MODES = ("cold", "warm", "hot")
-PROFILES = ("default", "low", "mid", "high")
-PROFILE_TOL = {"default": None, "low": 1e-3, "mid": 1e-6, "high": 1e-9}
-"""Absolute tolerance of each accuracy profile (relative ones are set to 0);
-``default`` keeps the solver's own settings."""
 
 
 class Status(enum.Enum):
@@ -46,6 +43,8 @@ class Status(enum.Enum):
     PRIMAL_INFEASIBLE = "primal_infeasible"
     DUAL_INFEASIBLE = "dual_infeasible"
     NUMERICAL = "numerical"
+    NOT_FOUND = "not_found"
+    """No solution, and no reason given (the generic path: qpsolvers says only that)."""
     ERROR = "error"
 
 
@@ -91,14 +90,25 @@ class SolveResult:
 
 @dataclass
 class Backend(ABC):
-    """A solver used over a sequence of same-pattern QPs, in one mode and profile."""
+    """A solver used over a sequence of same-pattern QPs, in one mode and profile.
+
+    Settings are merged in this order: the backend's pinned settings (quiet output, no
+    wall-clock-dependent behaviour, one thread), the profile's tolerances from
+    :data:`qpbench.solvers.profiles.TOLERANCE_SETTINGS`, then the user's own.
+    """
 
     name: ClassVar[str]
+    solver: ClassVar[str]
+    """The solver's name in qpsolvers (the key of the profile table)."""
     package: ClassVar[str]
     """The distribution that provides the solver (what ``pip install`` takes)."""
     extra: ClassVar[str]
-    """The qpbench extra that installs it."""
+    """The qpbench extra that installs it ("" when qpbench always installs it)."""
     capabilities: ClassVar[Capabilities]
+    pinned: ClassVar[dict[str, Any]] = {}
+    """Settings every run uses, so that runs are quiet and repeatable."""
+    workspace_settings: ClassVar[frozenset[str]] = frozenset()
+    """Pinned settings that only this backend's workspace needs (not its generic twin)."""
 
     qp: SparseQP
     mode: str = "hot"
@@ -110,14 +120,17 @@ class Backend(ABC):
         if self.mode not in MODES:
             raise ConfigError(f"unknown mode '{self.mode}' (choose from {', '.join(MODES)})")
         if self.mode not in self.capabilities.modes:
-            raise ConfigError(f"{self.name} cannot run in mode '{self.mode}'")
-        if self.profile not in PROFILES:
-            raise ConfigError(
-                f"unknown profile '{self.profile}' (choose from {', '.join(PROFILES)})"
-            )
-        merged = {**self.profile_settings(self.profile), **self.settings}
+            raise Unsupported(f"{self.name} cannot run in mode '{self.mode}' "
+                              f"(it supports {', '.join(self.capabilities.modes)})")
+        check_profile(self.profile)
+        merged = {**self.pinned, **profile_settings(self.solver, self.profile), **self.settings}
         self.check_settings(merged)
         self.solver_settings = merged
+
+    @property
+    def accept_tolerance(self) -> float:
+        """The relative residual the harness accepts under this backend's profile."""
+        return accept_tolerance(self.profile)
 
     @staticmethod
     @abstractmethod
@@ -126,13 +139,11 @@ class Backend(ABC):
 
     @classmethod
     @abstractmethod
-    def profile_settings(cls, profile: str) -> dict[str, Any]:
-        """The solver settings that realise an accuracy profile."""
-
-    @classmethod
-    @abstractmethod
     def check_settings(cls, settings: dict[str, Any]) -> None:
         """Raise :class:`ConfigError` for a setting the solver does not know."""
+
+    def _convert(self) -> None:
+        """Convert ``self.qp`` to the solver's form ahead of a setup (untimed)."""
 
     @abstractmethod
     def _setup(self) -> None:
@@ -162,6 +173,7 @@ class Backend(ABC):
             self._update(update)
             update_ns = time.perf_counter_ns() - t0
         else:
+            self._convert()  # before the clock
             t0 = time.perf_counter_ns()
             self._setup()
             setup_ns = time.perf_counter_ns() - t0

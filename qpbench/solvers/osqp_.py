@@ -9,7 +9,6 @@ import osqp
 
 from formulations.qp import QPUpdate, WarmStart
 from qpbench.solvers.base import (
-    PROFILE_TOL,
     Backend,
     Capabilities,
     SolveResult,
@@ -29,8 +28,6 @@ _STATUS = {
     "dual infeasible inaccurate": Status.DUAL_INFEASIBLE,
     "problem non convex": Status.NUMERICAL,
 }
-_PINNED = {"verbose": False, "adaptive_rho_interval": 25}
-"""``adaptive_rho_interval = 0`` would adapt rho on measured setup time: pinned."""
 
 
 def _known_settings() -> set[str]:
@@ -42,23 +39,19 @@ class OSQPBackend(Backend):
     """OSQP with ``setup`` once, then ``update(q, l, u, Ax, Ax_idx)`` and ``warm_start``."""
 
     name: ClassVar[str] = "osqp"
+    solver: ClassVar[str] = "osqp"
     package: ClassVar[str] = "osqp"
     extra: ClassVar[str] = ""
     capabilities: ClassVar[Capabilities] = Capabilities(
         warm_primal=True, warm_dual=True, update=frozenset("qluAP"), time_limit=True,
     )
+    pinned: ClassVar[dict[str, Any]] = {"verbose": False, "adaptive_rho_interval": 25}
+    """``adaptive_rho_interval = 0`` would adapt rho on measured setup time: pinned."""
 
     @staticmethod
     def version() -> str:
         """OSQP's version."""
         return str(osqp.__version__)
-
-    @classmethod
-    def profile_settings(cls, profile: str) -> dict[str, Any]:
-        """Absolute tolerances with relative ones at 0; ``default`` keeps OSQP's."""
-        tol = PROFILE_TOL[profile]
-        extra = {} if tol is None else {"eps_abs": tol, "eps_rel": 0.0, "max_iter": 100_000}
-        return {**_PINNED, **extra}
 
     @classmethod
     def check_settings(cls, settings: dict[str, Any]) -> None:

@@ -10,7 +10,6 @@ import piqp
 from formulations.qp import QPUpdate, WarmStart
 from formulations.split import Split
 from qpbench.solvers.base import (
-    PROFILE_TOL,
     Backend,
     Capabilities,
     SolveResult,
@@ -38,24 +37,16 @@ class PIQPBackend(Backend):
     """
 
     name: ClassVar[str] = "piqp"
+    solver: ClassVar[str] = "piqp"
     package: ClassVar[str] = "piqp"
     extra: ClassVar[str] = ""
     capabilities: ClassVar[Capabilities] = Capabilities(update=frozenset("qluA"))
+    pinned: ClassVar[dict[str, Any]] = {"verbose": False, "compute_timings": True}
 
     @staticmethod
     def version() -> str:
         """PIQP's version."""
         return str(piqp.__version__)
-
-    @classmethod
-    def profile_settings(cls, profile: str) -> dict[str, Any]:
-        """Absolute tolerances with relative ones at 0; ``default`` keeps PIQP's."""
-        tol = PROFILE_TOL[profile]
-        base: dict[str, Any] = {"verbose": False, "compute_timings": True}
-        if tol is None:
-            return base
-        return {**base, "eps_abs": tol, "eps_rel": 0.0, "eps_duality_gap_abs": tol,
-                "eps_duality_gap_rel": 0.0}
 
     @classmethod
     def check_settings(cls, settings: dict[str, Any]) -> None:

@@ -1,0 +1,108 @@
+r"""ProxQP (proxsuite), sparse: a proximal augmented-Lagrangian solver with warm start.
+
+ProxQP solves :math:`\min \tfrac12 x^\top H x + g^\top x` s.t. :math:`Ax = b`,
+:math:`l \le Cx \le u`: the equality blocks become ``A``, every other row ``C`` (infinite
+bounds stay infinite). ``H`` is the stored upper triangle.
+
+Modes: ``cold`` sets up and solves from ProxQP's own initial guess (the equality-
+constrained one); ``warm`` sets up and starts from the hint (primal and duals); ``hot``
+keeps one workspace, ``update``\ s its values (the preconditioner is kept, ProxQP's
+default) and starts from the hint, which is the previous solution shifted one step.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import proxsuite
+
+from formulations.qp import QPUpdate, WarmStart
+from formulations.split import RowStack
+from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, reject_unknown, timed
+
+proxqp = proxsuite.proxqp
+
+_STATUS = {
+    "PROXQP_SOLVED": Status.SOLVED,
+    "PROXQP_MAX_ITER_REACHED": Status.MAX_ITER,
+    "PROXQP_PRIMAL_INFEASIBLE": Status.PRIMAL_INFEASIBLE,
+    "PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE": Status.PRIMAL_INFEASIBLE,
+    "PROXQP_DUAL_INFEASIBLE": Status.DUAL_INFEASIBLE,
+    "PROXQP_NOT_RUN": Status.ERROR,
+}
+
+
+class ProxsuiteBackend(Backend):
+    """``proxsuite.proxqp.sparse.QP``: ``init`` once, then ``update`` and warm-started solves."""
+
+    name: ClassVar[str] = "proxsuite"
+    solver: ClassVar[str] = "proxqp"
+    package: ClassVar[str] = "proxsuite"
+    extra: ClassVar[str] = ""
+    capabilities: ClassVar[Capabilities] = Capabilities(
+        warm_primal=True, warm_dual=True, update=frozenset("qluA"),
+    )
+    pinned: ClassVar[dict[str, Any]] = {"verbose": False, "compute_timings": True}
+
+    @staticmethod
+    def version() -> str:
+        """Proxsuite's version."""
+        return str(proxsuite.__version__)
+
+    @classmethod
+    def check_settings(cls, settings: dict[str, Any]) -> None:
+        """Reject settings ProxQP does not have."""
+        known = {a for a in dir(proxqp.sparse.QP(1, 0, 0).settings) if not a.startswith("_")}
+        reject_unknown(cls.name, settings, known)
+
+    def _setup(self) -> None:
+        qp = self.qp
+        if not hasattr(self, "_eq_rows"):
+            self._eq_rows = qp.layout.rows_of_kind("equality")
+            self._in_rows = np.setdiff1d(np.arange(qp.m), self._eq_rows)
+            self._A = RowStack(qp.A, [(self._eq_rows, 1.0)])
+            self._C = RowStack(qp.A, [(self._in_rows, 1.0)])
+        self._A.refresh(qp.A.data)
+        self._C.refresh(qp.A.data)
+        solver = proxqp.sparse.QP(qp.n, self._eq_rows.size, self._in_rows.size)
+        for key, value in self.solver_settings.items():
+            setattr(solver.settings, key, value)
+        self._cold_guess = solver.settings.initial_guess
+        solver.init(qp.P, qp.q, self._A.matrix, qp.l[self._eq_rows], self._C.matrix,
+                    qp.l[self._in_rows], qp.u[self._in_rows])
+        self._solver = solver
+        self._start: tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
+
+    def _update(self, update: QPUpdate) -> None:
+        qp = self.qp
+        self._A.refresh(qp.A.data)
+        self._C.refresh(qp.A.data)
+        self._solver.update(g=update.q, A=self._A.matrix, b=update.l[self._eq_rows],
+                            C=self._C.matrix, l=update.l[self._in_rows], u=update.u[self._in_rows])
+        self._start = None
+
+    def _warm_start(self, hint: WarmStart) -> None:
+        y = None if hint.y is None else hint.y[self._eq_rows]
+        z = None if hint.y is None else hint.y[self._in_rows]
+        self._start = (hint.x, y, z)
+
+    def _solve(self) -> SolveResult:
+        solver = self._solver
+        if self._start is None:
+            solver.settings.initial_guess = self._cold_guess
+            _, ns = timed(solver.solve)
+        else:
+            solver.settings.initial_guess = proxqp.InitialGuess.WARM_START
+            _, ns = timed(solver.solve, *self._start)
+        self._start = None
+        result, info = solver.results, solver.results.info
+        status = _STATUS.get(str(info.status).split(".")[-1], Status.ERROR)
+        x = y = None
+        if status in (Status.SOLVED, Status.MAX_ITER):
+            x = np.array(result.x)
+            y = np.zeros(self.qp.m)
+            y[self._eq_rows] = result.y
+            y[self._in_rows] = result.z
+        return SolveResult(status, x, y, int(info.iter), solve_ns=ns,
+                           solver_time_s=float(info.solve_time) * 1e-6, message=str(info.status))
