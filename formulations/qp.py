@@ -125,7 +125,9 @@ class PatternBuilder:
         self._groups: dict[str, tuple[int, int, tuple[int, ...]]] = {}
         self._count = 0
 
-    def add(self, group: str, rows: np.ndarray, cols: np.ndarray, values: np.ndarray) -> None:
+    def add(
+        self, group: str, rows: np.ndarray, cols: np.ndarray, values: np.ndarray | float
+    ) -> None:
         """Add entries (broadcast to one shape); ``values`` may be zero: they stay structural."""
         rows, cols, values = np.broadcast_arrays(rows, cols, np.asarray(values, dtype=float))
         if group in self._groups:

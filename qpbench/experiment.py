@@ -186,7 +186,9 @@ def _lap_entry(number: int, lap: LapResult, records: list[tuple]) -> dict[str, A
 def _collect(
     case: Case, laps: list[tuple[LapResult, list[tuple]]], status: str, error: str | None
 ) -> CaseRun:
-    entries, rows, traces = [], [], {}
+    entries: list[dict[str, Any]] = []
+    rows: list[tuple] = []
+    traces: dict[str, np.ndarray] = {}
     head = (case.id, case.controller, case.solver, case.mode, case.profile, case.constraints)
     for number, (lap, records) in enumerate(laps, start=1):
         entries.append(_lap_entry(number, lap, records))

@@ -100,7 +100,7 @@ class ResultsWriter:
         text = json.dumps(doc, indent=1, allow_nan=False, default=_plain)
         atomic_write(self.out / "solves.csv", self._csv.getvalue().encode())
         buf = io.BytesIO()
-        np.savez_compressed(buf, **self._traces)
+        np.savez_compressed(buf, **self._traces)  # type: ignore[arg-type]
         atomic_write(self.out / "laps.npz", buf.getvalue())
         atomic_write(self.results_path, text.encode())
 

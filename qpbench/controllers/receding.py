@@ -43,7 +43,9 @@ class CaseStopped(QPBenchError):
 class StepParameters(Protocol):
     """What differs between MPC and LMPC: the per-step values of their QPs."""
 
-    formulation: RecedingQP
+    @property
+    def formulation(self) -> RecedingQP:
+        """The formulation whose QP the parameters write."""
 
     def reset(self) -> None:
         """Prepare for a lap from rest at the origin."""
@@ -110,7 +112,7 @@ class RecedingController:
             self._z, self._y, self._streak = hint.x, hint.y, self._streak + 1
         else:
             raise CaseStopped(f"first solve failed ({reason}) with no plan to fall back on")
-        u = self.formulation.inputs(self._z)[0].copy()
+        u = self.formulation.inputs(self._z)[0].copy()  # type: ignore[arg-type]
         t3 = time.perf_counter_ns()
         self.records.append(
             _record(self._step, result, res, reason, self._streak, t2 - t1, t1 - t0 + t3 - t2)
