@@ -13,6 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from qpbench import __version__
 from qpbench.controllers.receding import SOLVE_FIELDS
 from qpbench.errors import QPBenchError
@@ -118,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-excursion", type=_positive_float, default=LapLimits().max_excursion_m,
                      metavar="M", help="a lap fails when the drone is M metres outside the "
                                        f"tube (default {LapLimits().max_excursion_m})")
+    run.add_argument("--budget-ms", type=_positive_float, default=None, metavar="MS",
+                     help="a real-time budget per solve; results count the solves over it "
+                          "(the 50 ms sampling period is always counted)")
     run.add_argument("--set", action="append", default=[], metavar="SOLVER.KEY=VALUE",
                      help="a solver setting, repeatable")
     run.add_argument("--out", type=Path, default=Path("qpbench-results"),
@@ -142,13 +147,16 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     world = World(track)
     cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
                        track.name)
-    writer = ResultsWriter(args.out, metadata(["qpbench", *argv], versions), SOLVE_FIELDS)
+    meta = {**metadata(["qpbench", *argv], versions), "threads": 1}
+    writer = ResultsWriter(args.out, meta, SOLVE_FIELDS)
     options = RunOptions(laps=args.laps, settings=settings,
-                         limits=LapLimits(max_excursion_m=args.max_excursion))
-    for case in cases:
-        run = run_case(world, case, options, on_lap=None if args.quiet else _progress)
-        writer.add(run.entry, run.rows, run.traces)
-        print(_case_line(run.entry))
+                         limits=LapLimits(max_excursion_m=args.max_excursion),
+                         budget_ms=args.budget_ms)
+    with threadpool_limits(limits=1):  # BLAS and OpenMP: one thread while measuring
+        for case in cases:
+            run = run_case(world, case, options, on_lap=None if args.quiet else _progress)
+            writer.add(run.entry, run.rows, run.traces)
+            print(_case_line(run.entry))
     print(f"wrote {writer.results_path}, {args.out / 'solves.csv'} and {args.out / 'laps.npz'}")
     return 0
 

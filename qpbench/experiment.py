@@ -19,11 +19,11 @@ import numpy as np
 from qpbench.controllers.mpc import MPCParameters
 from qpbench.controllers.receding import SOLVE_FIELDS, CaseStopped, RecedingController
 from qpbench.controllers.safe_set import LMPCParameters, SafeSet
-from qpbench.drone import INPUT_BOUND
+from qpbench.drone import DT, INPUT_BOUND
 from qpbench.errors import QPBenchError, Unsupported
 from qpbench.sim import LapLimits, LapResult, fly_lap
 from qpbench.solvers import make_backend
-from qpbench.stats import summary
+from qpbench.stats import GEOMEAN_SHIFT_MS, summary
 from qpbench.world import ConstraintForm, World
 
 log = logging.getLogger(__name__)
@@ -59,6 +59,8 @@ class RunOptions:
     """Per-solver settings (``--set osqp.max_iter=20000``)."""
     limits: LapLimits = LapLimits()
     """When an unfinished lap is ended as failed."""
+    budget_ms: float | None = None
+    """A real-time budget per backend call; the results count the calls over it."""
 
 
 def plan_cases(
@@ -114,7 +116,7 @@ def run_case(
     except Exception as exc:  # the harness boundary: a crash becomes a result
         log.exception("case %s crashed", case.id)
         status, error = "crashed", f"{type(exc).__name__}: {exc}"
-    return _collect(case, laps, status, error)
+    return _collect(case, laps, status, error, options.budget_ms)
 
 
 def _fly(world: World, case: Case, options: RunOptions):  # type: ignore[no-untyped-def]
@@ -184,7 +186,8 @@ def _lap_entry(number: int, lap: LapResult, records: list[tuple]) -> dict[str, A
 
 
 def _collect(
-    case: Case, laps: list[tuple[LapResult, list[tuple]]], status: str, error: str | None
+    case: Case, laps: list[tuple[LapResult, list[tuple]]], status: str, error: str | None,
+    budget_ms: float | None = None,
 ) -> CaseRun:
     entries: list[dict[str, Any]] = []
     rows: list[tuple] = []
@@ -199,25 +202,38 @@ def _collect(
         traces[f"{case.id}/lap{number}/speed"] = lap.log.speed[: lap.steps]
         traces[f"{case.id}/lap{number}/position"] = lap.log.x[:n][:, [0, 4, 8]]
     entry = {**asdict(case), "id": case.id, "status": status, "error": error, "laps": entries,
-             "solves": _solve_summary(rows)}
+             "solves": _solve_summary(rows, budget_ms)}
     return CaseRun(entry, rows, traces)
 
 
-def _solve_summary(rows: list[tuple]) -> dict[str, Any]:
+def _solve_summary(rows: list[tuple], budget_ms: float | None) -> dict[str, Any]:
     offset = 7  # the case columns and the lap number come first
     col = {name: offset + i for i, name in enumerate(SOLVE_FIELDS)}
 
     def values(name: str, scale: float = 1.0) -> np.ndarray:
         return np.array([r[col[name]] for r in rows], dtype=float) * scale
 
+    call_ms = values("call_ns", 1e-6)
+    iterations = values("iterations")
+    iterations[iterations < 0] = np.nan  # the solver did not say
+    found = np.isfinite(values("primal_residual"))
+    ok = int(sum(1 for r in rows if r[col["ok"]]))
+    shift = GEOMEAN_SHIFT_MS
     return {
         "count": len(rows),
-        "failed": int(sum(1 for r in rows if not r[col["ok"]])),
-        "solve_ms": summary(values("solve_ns", 1e-6)),
+        "failed": len(rows) - ok,
+        "success_rate": ok / len(rows) if rows else None,
+        "no_duals": int(np.sum(found & ~np.isfinite(values("dual_residual")))),
+        "deadline_ms": DT * 1e3,
+        "deadline_misses": int(np.sum(call_ms > DT * 1e3)),
+        "budget_ms": budget_ms,
+        "budget_misses": None if budget_ms is None else int(np.sum(call_ms > budget_ms)),
+        "solve_ms": summary(values("solve_ns", 1e-6), shift),
+        "call_ms": summary(call_ms, shift),
         "setup_ms": summary(values("setup_ns", 1e-6)),
         "update_ms": summary(values("update_ns", 1e-6)),
         "overhead_ms": summary(values("overhead_ns", 1e-6)),
-        "iterations": summary(values("iterations")),
+        "iterations": summary(iterations),
         "primal_residual": summary(values("primal_residual")),
         "dual_residual": summary(values("dual_residual")),
         "duality_gap": summary(values("duality_gap")),

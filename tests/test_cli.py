@@ -40,8 +40,29 @@ def test_short_lmpc_run_records_every_lap_and_solve(tmp_path):
     (lap,) = case["laps"]
     assert 50.0 < lap["lap_time_s"] < 60.0  # NOTES: 56.4 s for an exact solve
     rows = (tmp_path / "solves.csv").read_text().splitlines()
-    assert len(rows) - 1 == case["solves"]["count"] > lap["steps"]
-    assert case["solves"]["solve_ms"]["median"] > 0
+    solves = case["solves"]
+    assert len(rows) - 1 == solves["count"] > lap["steps"]
+    assert solves["solve_ms"]["median"] > 0
+    assert solves["success_rate"] == (solves["count"] - solves["failed"]) / solves["count"]
+    assert solves["no_duals"] == 0 and solves["deadline_ms"] == 50.0
+    assert 0 <= solves["deadline_misses"] <= solves["count"] and solves["budget_misses"] is None
+    assert solves["solve_ms"]["geomean"] <= solves["solve_ms"]["mean"]
+
+
+def test_unsupported_combinations_are_recorded_not_run(tmp_path, capsys):
+    args = ["--solvers", "piqp,qpsolvers:osqp", "--controllers", "mpc", "--modes", "warm",
+            "--budget-ms", "0.001", "--out", str(tmp_path), "-q"]
+    assert main(args) == 0
+    cases = {c["id"]: c for c in load_results(tmp_path)["cases"]}
+    piqp = cases["mpc/piqp/warm/default/safe"]
+    assert piqp["status"] == "unsupported" and "cannot run in mode 'warm'" in piqp["error"]
+    assert piqp["laps"] == []
+    generic = cases["mpc/qpsolvers:osqp/warm/default/safe"]
+    assert generic["status"] == "ok" and generic["laps"][0]["completed"]
+    solves = generic["solves"]
+    assert solves["budget_ms"] == 0.001 and solves["budget_misses"] == solves["count"]
+    assert solves["iterations"]["n"] == 0  # qpsolvers does not say
+    assert "unsupported" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
