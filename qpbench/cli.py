@@ -19,13 +19,15 @@ from qpbench import __version__
 from qpbench.controllers.receding import SOLVE_FIELDS
 from qpbench.errors import QPBenchError
 from qpbench.experiment import CONTROLLERS, LAPS, RunOptions, plan_cases, run_case
+from qpbench.replay import run_replay
 from qpbench.results import ResultsWriter, metadata
 from qpbench.sim import LapLimits
 from qpbench.solvers import MODES, PROFILES, available, backend_class, known, resolve
+from qpbench.trace import export_qp, load_trace
 from qpbench.track import load_track
 from qpbench.world import CONSTRAINTS, World
 
-SUBCOMMANDS = ("run", "list")
+SUBCOMMANDS = ("run", "list", "replay", "export")
 log = logging.getLogger("qpbench")
 
 
@@ -127,8 +129,25 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a solver setting, repeatable")
     run.add_argument("--out", type=Path, default=Path("qpbench-results"),
                      help="output directory (default ./qpbench-results)")
+    run.add_argument("--record", type=Path, default=None, metavar="TRACE",
+                     help="record the QP sequence of the run's one MPC or LMPC case")
     run.add_argument("-q", "--quiet", action="store_true", help="only the final summary")
     sub.add_parser("list", help="backends known, installed, versions and capabilities")
+    rep = sub.add_parser("replay", help="solve a recorded QP sequence with each backend")
+    rep.add_argument("trace", type=Path, help="a trace written by 'qpbench run --record'")
+    rep.add_argument("--solvers", default="osqp", help="comma-separated backends")
+    rep.add_argument("--modes", default="hot", help=f"of {', '.join(MODES)} (default hot)")
+    rep.add_argument("--profiles", default="default", help=f"of {', '.join(PROFILES)}")
+    rep.add_argument("--repeats", type=_positive_int, default=2,
+                     help="times the sequence is solved (default 2)")
+    rep.add_argument("--set", action="append", default=[], metavar="SOLVER.KEY=VALUE",
+                     help="a solver setting, repeatable")
+    rep.add_argument("--out", type=Path, default=Path("qpbench-replay"),
+                     help="output directory (default ./qpbench-replay)")
+    exp = sub.add_parser("export", help="write one QP of a trace as a sparse qpsolvers .npz")
+    exp.add_argument("trace", type=Path)
+    exp.add_argument("--step", type=int, default=0, help="which QP (default 0, the first)")
+    exp.add_argument("--out", type=Path, required=True, help="the .npz file to write")
     return parser
 
 
@@ -147,16 +166,25 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     world = World(track)
     cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
                        track.name)
+    solver_cases = [c for c in cases if c.solver is not None]
+    if args.record is not None and len(solver_cases) != 1:
+        raise UsageError(f"--record needs exactly one MPC or LMPC case, the options make "
+                         f"{len(solver_cases)}")
     meta = {**metadata(["qpbench", *argv], versions), "threads": 1}
     writer = ResultsWriter(args.out, meta, SOLVE_FIELDS)
     options = RunOptions(laps=args.laps, settings=settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
-                         budget_ms=args.budget_ms)
+                         budget_ms=args.budget_ms, record=args.record is not None)
     with threadpool_limits(limits=1):  # BLAS and OpenMP: one thread while measuring
         for case in cases:
             run = run_case(world, case, options, on_lap=None if args.quiet else _progress)
             writer.add(run.entry, run.rows, run.traces)
             print(_case_line(run.entry))
+            if run.recorder is not None and args.record is not None:
+                keys = ("id", "controller", "solver", "mode", "profile", "track", "constraints")
+                case_meta = {k: run.entry[k] for k in keys} | {"laps": len(run.entry["laps"])}
+                run.recorder.save(args.record, case_meta)
+                print(f"recorded {len(run.recorder.updates)} QPs in {args.record}")
     print(f"wrote {writer.results_path}, {args.out / 'solves.csv'} and {args.out / 'laps.npz'}")
     return 0
 
@@ -222,7 +250,18 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     try:
-        return _list() if args.command == "list" else _run(args, argv)
+        if args.command == "list":
+            return _list()
+        if args.command == "export":
+            export_qp(load_trace(args.trace), args.step, args.out)
+            print(f"wrote QP {args.step} of {args.trace} to {args.out}")
+            return 0
+        if args.command == "replay":
+            return run_replay(args.trace, args.out, argv, _solvers(args.solvers),
+                              _choices(args.modes, MODES, "modes"),
+                              _choices(args.profiles, PROFILES, "profiles"),
+                              _settings(args.set), args.repeats)
+        return _run(args, argv)
     except QPBenchError as exc:
         print(f"qpbench: error: {exc}", file=sys.stderr)
         return 2

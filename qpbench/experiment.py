@@ -24,6 +24,7 @@ from qpbench.errors import QPBenchError, Unsupported
 from qpbench.sim import LapLimits, LapResult, fly_lap
 from qpbench.solvers import make_backend
 from qpbench.stats import GEOMEAN_SHIFT_MS, summary
+from qpbench.trace import TraceRecorder
 from qpbench.world import ConstraintForm, World
 
 log = logging.getLogger(__name__)
@@ -61,6 +62,8 @@ class RunOptions:
     """When an unfinished lap is ended as failed."""
     budget_ms: float | None = None
     """A real-time budget per backend call; the results count the calls over it."""
+    record: bool = False
+    """Record the case's QP sequence (:class:`qpbench.trace.TraceRecorder`)."""
 
 
 def plan_cases(
@@ -90,6 +93,8 @@ class CaseRun:
     entry: dict[str, Any]
     rows: list[tuple]
     traces: dict[str, np.ndarray]
+    recorder: TraceRecorder | None = None
+    """The QP sequence, when the options asked to record it."""
 
 
 def run_case(
@@ -98,9 +103,10 @@ def run_case(
 ) -> CaseRun:
     """Run one case to its end, whatever happens inside it."""
     laps: list[tuple[LapResult, list[tuple]]] = []
+    recorders: list[TraceRecorder] = []
     status, error = "ok", None
     try:
-        for lap in _fly(world, case, options):
+        for lap in _fly(world, case, options, recorders):
             laps.append(lap)
             if on_lap is not None:
                 on_lap(case, lap[0], len(laps))
@@ -116,10 +122,14 @@ def run_case(
     except Exception as exc:  # the harness boundary: a crash becomes a result
         log.exception("case %s crashed", case.id)
         status, error = "crashed", f"{type(exc).__name__}: {exc}"
-    return _collect(case, laps, status, error, options.budget_ms)
+    run = _collect(case, laps, status, error, options.budget_ms)
+    run.recorder = recorders[0] if recorders else None
+    return run
 
 
-def _fly(world: World, case: Case, options: RunOptions):  # type: ignore[no-untyped-def]
+def _fly(  # type: ignore[no-untyped-def]
+    world: World, case: Case, options: RunOptions, recorders: list[TraceRecorder]
+):
     """Yield (lap result, solve records) for each lap of the case."""
     if case.controller == "lqr":
         yield world.lqr_lap, []
@@ -130,6 +140,9 @@ def _fly(world: World, case: Case, options: RunOptions):  # type: ignore[no-unty
         case.solver or "", formulation.qp, mode=case.mode or "hot",
         profile=case.profile or "default", settings=options.settings.get(case.solver or "", {}),
     )
+    if options.record:
+        backend = TraceRecorder(backend)  # type: ignore[assignment]
+        recorders.append(backend)  # type: ignore[arg-type]
     if case.controller == "mpc":
         params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
         controller = RecedingController(params, backend)

@@ -1,0 +1,256 @@
+"""Open-loop replay: the identical QP sequence of a trace, solved by each backend.
+
+Every backend gets the same QPs and the same hints (those the recording solver's shifted
+solutions gave), so timings compare like with like. Each QP also gets a reference
+solution from a high-accuracy solve (PIQP, then Clarabel, at the ``high`` profile), and
+each answer is judged by the harness's residuals, its objective error
+``|f - f_ref| / max(1, |f_ref|)`` and its first-input error ``|u0 - u0_ref|_inf``, what the
+plant would receive. With the paper's LMPC costs (Q = R = 0) the minimiser is not
+unique: two exact solvers may return different inputs with equal objectives, so the
+first-input error bounds how different the applied inputs are, not how wrong they are.
+
+A sequence is replayed ``repeats`` times. The first solve of each repeat (a setup in
+``hot`` mode) is kept apart from the time statistics; when the medians of the repeats
+differ by more than 5 %, the result carries a warning.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import itertools
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from qpbench.errors import QPBenchError, SolverNotAvailable, Unsupported
+from qpbench.metrics import ResidualChecker
+from qpbench.results import atomic_write, metadata
+from qpbench.solvers import SolveResult, Status, backend_class, make_backend
+from qpbench.stats import GEOMEAN_SHIFT_MS, summary
+from qpbench.trace import Trace, load_trace
+
+REPLAY_FORMAT, REPLAY_VERSION = "qpbench-replay", 1
+REFERENCE_SOLVERS = ("piqp", "clarabel")
+REPEAT_SPREAD = 0.05
+"""Largest relative spread of the repeats' medians before the result warns."""
+ROW_FIELDS = ("step", "repeat", "status", "ok", "iterations", "setup_ns", "update_ns",
+              "solve_ns", "call_ns", "objective", "objective_error", "u0_error",
+              "primal_residual_rel", "dual_residual_rel", "duality_gap_rel")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """High-accuracy solutions of every QP of a trace."""
+
+    solver: str
+    objective: np.ndarray
+    u0: np.ndarray
+
+
+def reference(trace: Trace) -> Reference:
+    """Solve every QP of ``trace`` at the ``high`` profile with the first available solver."""
+    for name in REFERENCE_SOLVERS:
+        try:
+            backend = make_backend(name, trace.qp(), mode="cold", profile="high")
+        except SolverNotAvailable:
+            continue
+        qp, checker = backend.qp, ResidualChecker(backend.qp)
+        objective, u0 = np.full(len(trace), np.nan), np.full((len(trace), _nu(trace)), np.nan)
+        for k in range(len(trace)):
+            update = trace.update(k)
+            qp.apply(update)
+            result = backend.solve(update, None)
+            if result.status is Status.SOLVED and result.x is not None:
+                objective[k] = checker(result.x, result.y).objective
+                u0[k] = _u0(trace, result.x)
+        return Reference(name, objective, u0)
+    raise QPBenchError(f"no reference solver installed (one of {', '.join(REFERENCE_SOLVERS)})")
+
+
+def _nu(trace: Trace) -> int:
+    return int(next(b[3] for b in trace.meta["layout"]["variables"] if b[0] == "u"))
+
+
+def _u0(trace: Trace, z: np.ndarray) -> np.ndarray:
+    start, width = next((b[1], b[3]) for b in trace.meta["layout"]["variables"] if b[0] == "u")
+    return z[start : start + width]
+
+
+def replay(
+    trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
+    settings: dict[str, Any] | None = None, repeats: int = 2,
+) -> tuple[list[tuple], dict[str, Any]]:
+    """Replay ``trace`` with one backend; return its rows and their summary."""
+    rows: list[tuple] = []
+    for repeat in range(repeats):
+        backend = make_backend(solver, trace.qp(), mode=mode, profile=profile,
+                               settings=settings)
+        checker, tol = ResidualChecker(backend.qp), backend.accept_tolerance
+        for k in range(len(trace)):
+            update = trace.update(k)
+            backend.qp.apply(update)
+            t0 = time.perf_counter_ns()
+            try:
+                result = backend.solve(update, trace.hint(k))
+            except Exception as exc:  # a crash is one failed solve
+                result = SolveResult(Status.ERROR, None, None, 0, message=str(exc))
+            call_ns = time.perf_counter_ns() - t0
+            rows.append(_row(trace, ref, checker, tol, k, repeat, result, call_ns))
+    return rows, _summary(rows, repeats)
+
+
+def _row(trace: Trace, ref: Reference, checker: ResidualChecker, tol: float, k: int,
+         repeat: int, r: SolveResult, call_ns: int) -> tuple:
+    nan = float("nan")
+    if r.x is None:
+        accuracy = (nan,) * 6
+        ok = False
+    else:
+        res = checker(r.x, r.y)
+        ok = (r.status is Status.SOLVED and res.primal_rel <= tol
+              and (r.y is None or res.dual_rel <= tol))
+        f_ref = ref.objective[k]
+        accuracy = (res.objective, abs(res.objective - f_ref) / max(1.0, abs(f_ref)),
+                    float(np.max(np.abs(_u0(trace, r.x) - ref.u0[k]))),
+                    res.primal_rel, res.dual_rel, res.gap_rel)
+    return (k, repeat, r.status.value, ok, r.iterations, r.setup_ns, r.update_ns, r.solve_ns,
+            call_ns, *accuracy)
+
+
+def _summary(rows: list[tuple], repeats: int) -> dict[str, Any]:
+    col = {name: i for i, name in enumerate(ROW_FIELDS)}
+    data = {name: np.array([r[i] for r in rows], dtype=float) for name, i in col.items()
+            if name != "status"}
+    later = data["step"] > 0  # the first solve of each repeat is kept apart
+    medians = [float(np.median(data["call_ns"][later & (data["repeat"] == i)]) / 1e6)
+               for i in range(repeats)] if later.any() else []
+    spread = (max(medians) / min(medians) - 1.0) if medians and min(medians) > 0 else 0.0
+    iterations = data["iterations"].copy()
+    iterations[iterations < 0] = np.nan
+    ok = data["ok"].astype(bool)
+    return {
+        "solves": len(rows),
+        "success_rate": float(ok.mean()) if rows else None,
+        "call_ms": summary(data["call_ns"][later] / 1e6, GEOMEAN_SHIFT_MS),
+        "solve_ms": summary(data["solve_ns"][later] / 1e6, GEOMEAN_SHIFT_MS),
+        "first_call_ms": summary(data["call_ns"][~later] / 1e6),
+        "repeat_medians_ms": medians,
+        "repeat_spread": spread,
+        "warning": (f"repeat medians differ by {spread:.1%} (more than "
+                    f"{REPEAT_SPREAD:.0%}): the machine was noisy") if spread > REPEAT_SPREAD
+        else None,
+        "iterations": summary(iterations),
+        "objective_error": summary(data["objective_error"]),
+        "u0_error": summary(data["u0_error"]),
+        "primal_residual_rel": summary(data["primal_residual_rel"]),
+        "dual_residual_rel": summary(data["dual_residual_rel"]),
+        "duality_gap_rel": summary(data["duality_gap_rel"]),
+    }
+
+
+def performance_profile(
+    times: dict[str, np.ndarray], taus: np.ndarray
+) -> dict[str, list[float]]:
+    """Dolan-More performance profiles: per solver, the share of QPs within ``tau`` of best.
+
+    ``times`` maps each solver to its per-QP times, with ``inf`` for a failed solve; a QP
+    no solver solved counts against all of them.
+    """
+    if not times:
+        return {}
+    table = np.vstack(list(times.values()))
+    best = np.min(table, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratios = table / best
+    return {name: [float(np.mean(row <= tau)) for tau in taus]
+            for name, row in zip(times, ratios)}
+
+
+def run_replay(
+    trace_path: Path, out: Path, argv: list[str], solvers: list[str], modes: list[str],
+    profiles: list[str], settings: dict[str, dict[str, Any]], repeats: int,
+) -> int:
+    """``qpbench replay``: every combination, written as each one finishes."""
+    trace = load_trace(trace_path)
+    versions = {name: backend_class(name).version() for name in solvers}
+    for name, values in settings.items():
+        backend_class(name).check_settings(values)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise QPBenchError(f"cannot create output directory '{out}': {exc}") from exc
+    meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "trace": trace.case,
+            "qps": len(trace), "repeats": repeats}
+    with threadpool_limits(limits=1):
+        ref = reference(trace)
+        meta["reference_solver"] = ref.solver
+        entries: list[dict[str, Any]] = []
+        rows: list[tuple] = []
+        call_times: dict[str, np.ndarray] = {}
+        for solver, mode, profile in itertools.product(solvers, modes, profiles):
+            key = f"{solver}/{mode}/{profile}"
+            try:
+                got, entry = replay(trace, ref, solver, mode, profile, settings.get(solver),
+                                    repeats)
+            except Unsupported as exc:
+                entries.append({"id": key, "status": "unsupported", "error": str(exc)})
+                _write(out, meta, entries, rows, call_times)
+                print(f"{key}: unsupported ({exc})")
+                continue
+            entries.append({"id": key, "solver": solver, "mode": mode, "profile": profile,
+                            "status": "ok", **entry})
+            rows.extend((key, *r) for r in got)
+            call_times[key] = _best_times(got, len(trace))
+            _write(out, meta, entries, rows, call_times)
+            print(_line(key, entry))
+    print(f"wrote {out / 'replay.json'} and {out / 'replay.csv'}")
+    return 0
+
+
+def _best_times(rows: list[tuple], qps: int) -> np.ndarray:
+    """Per QP, the fastest successful call over the repeats (inf when none succeeded)."""
+    best = np.full(qps, np.inf)
+    for r in rows:
+        if r[3]:
+            best[r[0]] = min(best[r[0]], r[8] / 1e6)
+    return best
+
+
+TAUS = np.array([1.0, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, 100.0])
+"""Ratios to the best time at which the performance profiles are evaluated."""
+
+
+def _write(out: Path, meta: dict[str, Any], entries: list[dict[str, Any]], rows: list[tuple],
+           call_times: dict[str, np.ndarray]) -> None:
+    doc = {"format": REPLAY_FORMAT, "version": REPLAY_VERSION, "meta": meta, "entries": entries,
+           "performance_profile": {"tau": TAUS.tolist(),
+                                   "share": performance_profile(call_times, TAUS)}}
+    atomic_write(out / "replay.json", json.dumps(doc, indent=1, default=_plain).encode())
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(("id", *ROW_FIELDS))
+    writer.writerows(rows)
+    atomic_write(out / "replay.csv", buf.getvalue().encode())
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _line(key: str, e: dict[str, Any]) -> str:
+    def fmt(x: Any, spec: str) -> str:
+        return "-" if x is None else format(x, spec)
+
+    text = (f"{key}: {e['success_rate']:.1%} solved within tolerance, call median "
+            f"{fmt(e['call_ms']['median'], '.3f')} ms (p99 {fmt(e['call_ms']['p99'], '.3f')}), "
+            f"objective error median {fmt(e['objective_error']['median'], '.1e')}, "
+            f"|u0 - u0_ref| max {fmt(e['u0_error']['max'], '.2e')}")
+    return text + (f"; warning: {e['warning']}" if e["warning"] else "")

@@ -1,0 +1,238 @@
+"""QP traces: the exact QP sequence of a closed-loop case, recorded once and replayable.
+
+A trace is one ``.npz`` file (format ``qpbench-trace``, version 1), read with
+``allow_pickle=False``. It holds the fixed pattern once and then, per step, only what the
+step changed, and the warm-start hint the solver was given:
+
+``meta``
+    JSON: format, version, qpbench version, the case, ``n``, ``m``, the step count and the
+    layout (every variable and row block);
+``P_indptr``, ``P_indices``, ``P_data``, ``A_indptr``, ``A_indices``, ``A_changing``
+    the pattern (``P`` as its upper triangle) and where the changing ``A`` entries sit;
+``A_data``, ``q0``, ``l0``, ``u0``
+    the values of the first step;
+``q_cols``, ``l_cols``, ``u_cols`` and ``q_vals``, ``l_vals``, ``u_vals``
+    the entries of ``q``, ``l`` and ``u`` that change during the trace, and their value at
+    every step (steps x entries);
+``A_vals``
+    the changing ``A`` entries at every step, in pattern order;
+``hint_x``, ``hint_y``, ``has_hint``, ``has_hint_y``
+    the hints (rows of zeros where a step had none).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from formulations.qp import Block, Layout, QPUpdate, SparseQP, WarmStart
+from qpbench import __version__
+from qpbench.errors import QPBenchError
+from qpbench.results import atomic_write
+from qpbench.solvers import Backend, SolveResult
+
+FORMAT = "qpbench-trace"
+VERSION = 1
+
+
+class TraceError(QPBenchError):
+    """A trace file is missing, malformed or of another version."""
+
+
+class TraceRecorder:
+    """Stands in for a backend: records every update and hint, then lets the backend solve."""
+
+    def __init__(self, backend: Backend) -> None:
+        self.backend = backend
+        self.qp = backend.qp
+        self.accept_tolerance = backend.accept_tolerance
+        self.updates: list[QPUpdate] = []
+        self.hints: list[WarmStart | None] = []
+        self._first = (backend.qp.P.copy(), backend.qp.A.copy())
+
+    def solve(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
+        """Record, then solve with the wrapped backend."""
+        self.updates.append(QPUpdate(update.q.copy(), update.l.copy(), update.u.copy(),
+                                     update.A_values.copy()))
+        self.hints.append(None if hint is None else WarmStart(
+            hint.x.copy(), None if hint.y is None else hint.y.copy()))
+        return self.backend.solve(update, hint)
+
+    def save(self, path: Path, case: dict[str, Any]) -> None:
+        """Write the recorded sequence as a trace file."""
+        if not self.updates:
+            raise TraceError("nothing to record: the case solved no QP")
+        atomic_write(path, _encode(self.qp, self._first[0], self._first[1], self.updates,
+                                   self.hints, case))
+
+
+def _changing(rows: np.ndarray) -> np.ndarray:
+    """Columns of ``rows`` (steps x entries) that take more than one value."""
+    same = (rows == rows[0]) | (np.isnan(rows) & np.isnan(rows[0]))
+    return np.flatnonzero(~same.all(axis=0))
+
+
+def _encode(
+    qp: SparseQP, P: sp.csc_matrix, A: sp.csc_matrix, updates: list[QPUpdate],
+    hints: list[WarmStart | None], case: dict[str, Any],
+) -> bytes:
+    n, m, steps = qp.n, qp.m, len(updates)
+    arrays: dict[str, np.ndarray] = {
+        "P_indptr": P.indptr, "P_indices": P.indices, "P_data": P.data,
+        "A_indptr": A.indptr, "A_indices": A.indices, "A_changing": qp.A_changing,
+        "A_vals": np.stack([u.A_values for u in updates]),
+    }
+    A_data = A.data.copy()
+    A_data[qp.A_changing] = updates[0].A_values
+    arrays["A_data"] = A_data
+    for name in ("q", "l", "u"):
+        rows = np.stack([getattr(u, name) for u in updates])
+        cols = _changing(rows)
+        arrays[f"{name}0"], arrays[f"{name}_cols"], arrays[f"{name}_vals"] = rows[0], cols, \
+            rows[:, cols]
+    arrays["has_hint"] = np.array([h is not None for h in hints])
+    arrays["has_hint_y"] = np.array([h is not None and h.y is not None for h in hints])
+    arrays["hint_x"] = np.stack([np.zeros(n) if h is None else h.x for h in hints])
+    arrays["hint_y"] = np.stack([np.zeros(m) if h is None or h.y is None else h.y
+                                 for h in hints])
+    meta = {
+        "format": FORMAT, "version": VERSION, "qpbench_version": __version__, "case": case,
+        "n": n, "m": m, "steps": steps,
+        "layout": {kind: [[b.name, b.start, b.steps, b.width, b.kind] for b in blocks.values()]
+                   for kind, blocks in (("variables", qp.layout.variables),
+                                        ("rows", qp.layout.rows))},
+    }
+    buf = io.BytesIO()
+    np.savez_compressed(buf, meta=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
+    return buf.getvalue()
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A loaded trace: the pattern, the per-step values and hints."""
+
+    meta: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+
+    def __len__(self) -> int:
+        return int(self.meta["steps"])
+
+    @property
+    def case(self) -> dict[str, Any]:
+        """The case the trace was recorded from."""
+        return dict(self.meta["case"])
+
+    def qp(self) -> SparseQP:
+        """A fresh QP with the trace's pattern and its first step's values."""
+        a, n, m = self.arrays, self.meta["n"], self.meta["m"]
+        layout = Layout(*(
+            {name: Block(name, start, steps, width, kind)
+             for name, start, steps, width, kind in self.meta["layout"][key]}
+            for key in ("variables", "rows")
+        ))
+        P = sp.csc_matrix((a["P_data"].copy(), a["P_indices"], a["P_indptr"]), shape=(n, n))
+        A = sp.csc_matrix((a["A_data"].copy(), a["A_indices"], a["A_indptr"]), shape=(m, n))
+        return SparseQP(P, a["q0"].copy(), A, a["l0"].copy(), a["u0"].copy(), layout,
+                        a["A_changing"].copy())
+
+    def update(self, k: int) -> QPUpdate:
+        """The values of step ``k``."""
+        a = self.arrays
+        vectors = []
+        for name in ("q", "l", "u"):
+            v = a[f"{name}0"].copy()
+            v[a[f"{name}_cols"]] = a[f"{name}_vals"][k]
+            vectors.append(v)
+        q, l, u = vectors
+        return QPUpdate(q, l, u, a["A_vals"][k].copy())
+
+    def hint(self, k: int) -> WarmStart | None:
+        """The hint the solver was given at step ``k``."""
+        a = self.arrays
+        if not a["has_hint"][k]:
+            return None
+        return WarmStart(a["hint_x"][k].copy(),
+                         a["hint_y"][k].copy() if a["has_hint_y"][k] else None)
+
+
+_KEYS = ("P_indptr", "P_indices", "P_data", "A_indptr", "A_indices", "A_data", "A_changing",
+         "A_vals", "q0", "l0", "u0", "q_cols", "l_cols", "u_cols", "q_vals", "l_vals",
+         "u_vals", "has_hint", "has_hint_y", "hint_x", "hint_y")
+
+
+def load_trace(path: Path) -> Trace:
+    """Read and check a trace file."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except FileNotFoundError:
+        raise TraceError(f"no such trace file: '{path}'") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise TraceError(f"'{path}' is not a readable trace file ({exc})") from exc
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+    except (KeyError, json.JSONDecodeError):
+        raise TraceError(f"'{path}' is not a qpbench trace (no metadata)") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise TraceError(f"'{path}' is not a qpbench trace")
+    if meta.get("version") != VERSION:
+        raise TraceError(f"trace '{path}' has format version {meta.get('version')!r}; "
+                         f"this qpbench reads version {VERSION}")
+    missing = [key for key in _KEYS if key not in arrays]
+    if missing:
+        raise TraceError(f"trace '{path}' lacks {', '.join(missing)}")
+    steps = meta.get("steps")
+    if not isinstance(steps, int) or len(arrays["A_vals"]) != steps or steps < 1:
+        raise TraceError(f"trace '{path}' is truncated: its step count does not match its data")
+    return Trace(meta, arrays)
+
+
+def export_qp(trace: Trace, step: int, path: Path) -> None:
+    """Write QP ``step`` of ``trace`` in qpsolvers' form as a sparse ``.npz`` (no pickle).
+
+    Keys: the vectors ``q``, ``h``, ``b``, ``lb``, ``ub``, and for each matrix ``M`` of
+    ``P`` (both triangles), ``G`` and ``A`` its CSC arrays ``M_data``, ``M_indices``,
+    ``M_indptr`` and ``M_shape``. :func:`load_qp` reads it back as a ``qpsolvers.Problem``.
+    """
+    from formulations.split import Split, to_qpsolvers
+
+    if not 0 <= step < len(trace):
+        raise TraceError(f"step {step} is outside the trace's 0 ... {len(trace) - 1}")
+    qp = trace.qp()
+    qp.apply(trace.update(step))
+    problem, _, _ = to_qpsolvers(Split(qp), qp)
+    arrays: dict[str, np.ndarray] = {}
+    for name in ("P", "G", "A"):
+        matrix = getattr(problem, name).tocsc()
+        arrays.update({f"{name}_data": matrix.data, f"{name}_indices": matrix.indices,
+                       f"{name}_indptr": matrix.indptr, f"{name}_shape": np.array(matrix.shape)})
+    for name in ("q", "h", "b", "lb", "ub"):
+        arrays[name] = getattr(problem, name)
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]
+    atomic_write(path, buf.getvalue())
+
+
+def load_qp(path: Path) -> Any:
+    """Read a file written by :func:`export_qp` as a ``qpsolvers.Problem``."""
+    import qpsolvers
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            a = {key: data[key] for key in data.files}
+        matrices = {
+            name: sp.csc_matrix((a[f"{name}_data"], a[f"{name}_indices"], a[f"{name}_indptr"]),
+                                shape=tuple(a[f"{name}_shape"]))
+            for name in ("P", "G", "A")
+        }
+        return qpsolvers.Problem(matrices["P"], a["q"], matrices["G"], a["h"], matrices["A"],
+                                 a["b"], a["lb"], a["ub"])
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+        raise TraceError(f"'{path}' is not an exported QP ({exc})") from exc

@@ -1,0 +1,174 @@
+"""Traces: record, save, load, replay, export; and runs that repeat exactly."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+import qpsolvers
+
+from qpbench.cli import main
+from qpbench.controllers.receding import SOLVE_FIELDS, RecedingController
+from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+from qpbench.metrics import ResidualChecker
+from qpbench.replay import Reference, performance_profile, reference, replay
+from qpbench.solvers import make_backend
+from qpbench.trace import TraceError, TraceRecorder, export_qp, load_qp, load_trace
+from qpbench.track import load_track
+from qpbench.world import ConstraintForm, World
+
+STEPS = 25
+
+
+@pytest.fixture(scope="module")
+def world():
+    return World(load_track("paper"))
+
+
+@pytest.fixture(scope="module")
+def recorded(world, tmp_path_factory):
+    """25 closed-loop LMPC steps with PIQP, recorded; the controller's own records."""
+    lap = world.lqr_lap
+    form = ConstraintForm.named("safe")
+    safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints,
+                                margin=form.margin)
+    params = LMPCParameters(world.lmpc(form), safe_set)
+    recorder = TraceRecorder(make_backend("piqp", params.formulation.qp))
+    controller = RecedingController(params, recorder)
+    x = lap.log.x[0]
+    for _ in range(STEPS):
+        x = world.model.step(x, controller.control(x))
+    path = tmp_path_factory.mktemp("trace") / "lmpc.npz"
+    recorder.save(path, {"id": "lmpc/piqp/hot/default/safe"})
+    return path, recorder, [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+
+
+def test_a_trace_holds_the_exact_sequence(recorded):
+    path, recorder, _ = recorded
+    trace = load_trace(path)
+    assert len(trace) == STEPS and trace.case["id"] == "lmpc/piqp/hot/default/safe"
+    qp = trace.qp()
+    assert qp.layout == recorder.qp.layout
+    for a, b in ((qp.P, recorder.qp.P), (qp.A, recorder.qp.A)):
+        assert np.array_equal(a.indices, b.indices) and np.array_equal(a.indptr, b.indptr)
+    for k in range(STEPS):
+        got, want = trace.update(k), recorder.updates[k]
+        for name in ("q", "l", "u", "A_values"):
+            assert np.array_equal(getattr(got, name), getattr(want, name))
+        hint, kept = trace.hint(k), recorder.hints[k]
+        assert (hint is None) == (kept is None)
+        if hint is not None:
+            assert np.array_equal(hint.x, kept.x) and np.array_equal(hint.y, kept.y)
+    assert trace.hint(0) is not None  # LMPC starts from the previous lap's own steps
+
+
+def test_replay_repeats_the_closed_loop_solves(recorded):
+    path, _, records = recorded
+    trace = load_trace(path)
+    ref = reference(trace)
+    rows, summary = replay(trace, ref, "piqp", "hot", "default", repeats=2)
+    assert len(rows) == 2 * STEPS and summary["solves"] == 2 * STEPS
+    by_step = [r for r in rows if r[1] == 0]
+    assert [r[4] for r in by_step] == [r["iterations"] for r in records]  # same iterations
+    np.testing.assert_allclose([r[9] for r in by_step], [r["objective"] for r in records],
+                               rtol=1e-12)
+    assert summary["success_rate"] == 1.0 and summary["objective_error"]["max"] < 1e-6
+    assert len(summary["repeat_medians_ms"]) == 2 and summary["first_call_ms"]["n"] == 2
+    assert summary["call_ms"]["n"] == 2 * (STEPS - 1)  # first solves kept apart
+
+
+def test_replay_judges_other_solvers_against_the_reference(recorded):
+    trace = load_trace(recorded[0])
+    ref = reference(trace)
+    _, summary = replay(trace, ref, "osqp", "hot", "default", repeats=1)
+    assert summary["objective_error"]["median"] < 1e-2
+    assert summary["u0_error"]["n"] == STEPS
+    bogus = Reference(ref.solver, ref.objective + 1.0, ref.u0)
+    _, worse = replay(trace, bogus, "piqp", "cold", "default", repeats=1)
+    assert worse["objective_error"]["median"] > 1e-7
+
+
+def test_performance_profile():
+    times = {"a": np.array([1.0, 2.0, np.inf]), "b": np.array([2.0, 1.0, 4.0])}
+    prof = performance_profile(times, np.array([1.0, 2.0, 10.0]))
+    assert prof["a"] == pytest.approx([1 / 3, 2 / 3, 2 / 3])
+    assert prof["b"] == pytest.approx([2 / 3, 1.0, 1.0])
+
+
+def test_export_round_trip(recorded, tmp_path):
+    trace = load_trace(recorded[0])
+    out = tmp_path / "qp7.npz"
+    export_qp(trace, 7, out)
+    problem = load_qp(out)
+    qp = trace.qp()
+    qp.apply(trace.update(7))
+    z = make_backend("piqp", qp, mode="cold", profile="high").solve(trace.update(7), None).x
+    solution = qpsolvers.solve_problem(problem, "piqp", eps_abs=1e-9, eps_rel=0.0)
+    assert solution.found
+    assert float(0.5 * solution.x @ (problem.P @ solution.x) + problem.q @ solution.x) == \
+        pytest.approx(ResidualChecker(qp)(z, None).objective, rel=1e-9)
+    with np.load(out, allow_pickle=False) as data:  # sparse, no pickle
+        assert data["P_data"].size == problem.P.nnz < problem.P.shape[0] ** 2 / 10
+    with pytest.raises(TraceError, match="outside the trace"):
+        export_qp(trace, STEPS, out)
+
+
+@pytest.mark.parametrize(("damage", "message"), [
+    ("truncate", "not a readable trace"),
+    ("version", "format version 99"),
+    ("steps", "truncated"),
+    ("other", "not a qpbench trace"),
+])
+def test_bad_traces_are_rejected(recorded, tmp_path, damage, message):
+    path = tmp_path / "bad.npz"
+    if damage == "truncate":
+        path.write_bytes(recorded[0].read_bytes()[:1000])
+    else:
+        with np.load(recorded[0], allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        meta = json.loads(str(arrays["meta"]))
+        meta.update({"version": 99} if damage == "version" else
+                    {"steps": STEPS + 1} if damage == "steps" else {"format": "other"})
+        arrays["meta"] = np.array(json.dumps(meta))
+        np.savez(path, **arrays)
+    with pytest.raises(TraceError, match=message):
+        load_trace(path)
+    assert main(["replay", str(path)]) == 2
+    assert zipfile.is_zipfile(recorded[0])
+
+
+def test_cli_records_and_replays(tmp_path, capsys):
+    trace = tmp_path / "mpc.npz"
+    args = ["--solvers", "piqp", "--controllers", "lmpc", "--laps", "1", "--constraints",
+            "paper", "--record", str(trace), "--out", str(tmp_path / "run"), "-q"]
+    assert main(args) == 0
+    assert len(load_trace(trace)) > 1000
+    assert main(["replay", str(trace), "--solvers", "piqp", "--modes", "cold,warm",
+                 "--repeats", "1", "--out", str(tmp_path / "rep")]) == 0
+    doc = json.loads((tmp_path / "rep" / "replay.json").read_text())
+    entries = {e["id"]: e for e in doc["entries"]}
+    assert entries["piqp/warm/default"]["status"] == "unsupported"
+    assert entries["piqp/cold/default"]["success_rate"] == 1.0
+    assert doc["performance_profile"]["share"]["piqp/cold/default"][0] == 1.0
+    assert main(["--solvers", "piqp,osqp", "--controllers", "mpc", "--record", str(trace),
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "--record needs exactly one" in capsys.readouterr().err
+
+
+def test_runs_repeat_exactly(tmp_path):
+    """Iterations, objectives, statuses and lap times are identical between two runs."""
+    outputs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        assert main(["--solvers", "piqp,osqp", "--controllers", "lmpc", "--laps", "1",
+                     "--constraints", "paper", "--out", str(out), "-q"]) == 0
+        lines = (out / "solves.csv").read_text().splitlines()
+        header = lines[0].split(",")
+        keep = [header.index(c) for c in ("case", "lap", "step", "status", "ok", "iterations",
+                                          "objective", "primal_residual", "dual_residual")]
+        rows = [[line.split(",")[i] for i in keep] for line in lines[1:]]
+        doc = json.loads((out / "results.json").read_text())
+        laps = [(c["id"], [lap["lap_time_s"] for lap in c["laps"]]) for c in doc["cases"]]
+        outputs.append((rows, laps))
+    assert outputs[0] == outputs[1]
+    assert len(outputs[0][0]) > 2000
