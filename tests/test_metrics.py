@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import qpsolvers
 
+from formulations.qp import QPUpdate
 from formulations.split import Split, to_qpsolvers
 from qpbench.metrics import ResidualChecker
 from qpbench.track import load_track
@@ -74,3 +75,21 @@ def test_no_duals_are_not_credited(world):
     res = ResidualChecker(qp)(np.zeros(qp.n), None)
     assert np.isnan(res.dual) and np.isnan(res.gap) and not res.within(1.0)
     assert res.primal > 0
+
+
+@pytest.mark.parametrize("name", ["osqp", "piqp", "clarabel", "proxsuite"])
+@pytest.mark.parametrize("form", ["paper", "safe"])
+def test_residuals_of_real_solves_match_qpsolvers(world, form, name):
+    from qpbench.solvers import available, make_backend
+
+    if name not in available():
+        pytest.skip(f"{name} is not installed")
+    qp = lmpc_qp(world, form)
+    update = QPUpdate(qp.q.copy(), qp.l.copy(), qp.u.copy(), qp.A.data[qp.A_changing])
+    result = make_backend(name, qp, mode="cold").solve(update, None)
+    assert result.x is not None and result.y is not None
+    sol = qpsolvers_solution(qp, result.x, result.y)
+    res = ResidualChecker(qp)(result.x, result.y)
+    assert res.primal == pytest.approx(sol.primal_residual(), rel=1e-9, abs=1e-12)
+    assert res.dual == pytest.approx(sol.dual_residual(), rel=1e-9, abs=1e-9)
+    assert res.gap == pytest.approx(sol.duality_gap(), rel=1e-9, abs=1e-6)
