@@ -10,24 +10,27 @@ import argparse
 import logging
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from threadpoolctl import threadpool_limits
 
 from qpbench import __version__
+from qpbench.commands import COMMANDS
 from qpbench.controllers.receding import SOLVE_FIELDS
 from qpbench.errors import QPBenchError
 from qpbench.experiment import CONTROLLERS, LAPS, RunOptions, plan_cases, run_case
 from qpbench.replay import run_replay
+from qpbench.report import write_report
 from qpbench.results import ResultsWriter, metadata
 from qpbench.sim import LapLimits
-from qpbench.solvers import MODES, PROFILES, available, backend_class, known, resolve
-from qpbench.trace import export_qp, load_trace
+from qpbench.solvers import MODES, PROFILES, available, backend_class, resolve
+from qpbench.trace import TraceRecorder
 from qpbench.track import load_track
 from qpbench.world import CONSTRAINTS, World
 
-SUBCOMMANDS = ("run", "list", "replay", "export")
+SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track")
 log = logging.getLogger("qpbench")
 
 
@@ -131,6 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output directory (default ./qpbench-results)")
     run.add_argument("--record", type=Path, default=None, metavar="TRACE",
                      help="record the QP sequence of the run's one MPC or LMPC case")
+    run.add_argument("--no-replay", dest="replay", action="store_false",
+                     help="skip replaying the MPC lap's QPs across the run's backends")
     run.add_argument("-q", "--quiet", action="store_true", help="only the final summary")
     sub.add_parser("list", help="backends known, installed, versions and capabilities")
     rep = sub.add_parser("replay", help="solve a recorded QP sequence with each backend")
@@ -144,6 +149,25 @@ def build_parser() -> argparse.ArgumentParser:
                      help="a solver setting, repeatable")
     rep.add_argument("--out", type=Path, default=Path("qpbench-replay"),
                      help="output directory (default ./qpbench-replay)")
+    rpt = sub.add_parser("report", help="render report.md and its figures from a run's files")
+    rpt.add_argument("dir", type=Path, help="the run's output directory")
+    trk = sub.add_parser("track", help="validate a track file and draw it (PNG)")
+    trk.add_argument("file", help="a TOML track file or a bundled track name")
+    trk.add_argument("--out", type=Path, default=None,
+                     help="the PNG to write (default: the track's name, .png)")
+    cmp = sub.add_parser("compare", help="per-case ratios of two runs; exit 1 on a regression")
+    cmp.add_argument("base", type=Path, help="the baseline run (directory or results.json)")
+    cmp.add_argument("new", type=Path, help="the run to check")
+    cmp.add_argument("--max-slowdown", type=_positive_float, default=1.25,
+                     help="largest ratio of median call times (default 1.25)")
+    cmp.add_argument("--no-timing", dest="timing", action="store_false",
+                     help="check only the deterministic figures (runs on other machines)")
+    cmp.add_argument("--lap-tol", type=float, default=0.0, metavar="S",
+                     help="lap times may differ by this many seconds (default 0)")
+    cmp.add_argument("--iter-tol", type=float, default=0.0, metavar="R",
+                     help="median iterations may differ by this share (default 0)")
+    cmp.add_argument("--format", choices=("text", "github"), default="text",
+                     help="github: github-action-benchmark's customSmallerIsBetter JSON of NEW")
     exp = sub.add_parser("export", help="write one QP of a trace as a sparse qpsolvers .npz")
     exp.add_argument("trace", type=Path)
     exp.add_argument("--step", type=int, default=0, help="which QP (default 0, the first)")
@@ -170,23 +194,40 @@ def _run(args: argparse.Namespace, argv: list[str]) -> int:
     if args.record is not None and len(solver_cases) != 1:
         raise UsageError(f"--record needs exactly one MPC or LMPC case, the options make "
                          f"{len(solver_cases)}")
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1}
+    meta = {**metadata(["qpbench", *argv], versions), "threads": 1,
+            "track": track.as_data()}
     writer = ResultsWriter(args.out, meta, SOLVE_FIELDS)
     options = RunOptions(laps=args.laps, settings=settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
-                         budget_ms=args.budget_ms, record=args.record is not None)
+                         budget_ms=args.budget_ms)
+    replay_case = next((c for c in solver_cases if c.controller == "mpc"), None)
+    replayed: TraceRecorder | None = None
     with threadpool_limits(limits=1):  # BLAS and OpenMP: one thread while measuring
         for case in cases:
-            run = run_case(world, case, options, on_lap=None if args.quiet else _progress)
+            record = args.record is not None or (args.replay and case == replay_case)
+            run = run_case(world, case, replace(options, record=record),
+                           on_lap=None if args.quiet else _progress)
             writer.add(run.entry, run.rows, run.traces)
             print(_case_line(run.entry))
             if run.recorder is not None and args.record is not None:
-                keys = ("id", "controller", "solver", "mode", "profile", "track", "constraints")
-                case_meta = {k: run.entry[k] for k in keys} | {"laps": len(run.entry["laps"])}
-                run.recorder.save(args.record, case_meta)
+                run.recorder.save(args.record, _case_meta(run.entry))
                 print(f"recorded {len(run.recorder.updates)} QPs in {args.record}")
+            if case == replay_case and run.recorder is not None and run.recorder.updates:
+                replayed = run.recorder
+                replayed.save(args.out / "mpc.trace.npz", _case_meta(run.entry))
     print(f"wrote {writer.results_path}, {args.out / 'solves.csv'} and {args.out / 'laps.npz'}")
+    if replayed is not None and args.replay:
+        print(f"replaying the {len(replayed.updates)} QPs of {replay_case.id} "  # type: ignore[union-attr]
+              "with every backend of the run")
+        run_replay(args.out / "mpc.trace.npz", args.out, argv, solvers, modes, profiles,
+                   settings, repeats=1)
+    print(f"report: {write_report(args.out)}")
     return 0
+
+
+def _case_meta(entry: dict[str, Any]) -> dict[str, Any]:
+    keys = ("id", "controller", "solver", "mode", "profile", "track", "constraints")
+    return {k: entry[k] for k in keys} | {"laps": len(entry["laps"])}
 
 
 def _progress(case: Any, lap: Any, number: int) -> None:
@@ -212,35 +253,6 @@ def _case_line(entry: dict[str, Any]) -> str:
     return f"{head}; {len(laps)} lap(s), {more}, at most {worst:.3f} m outside the tube{tail}"
 
 
-def _list() -> int:
-    installed = set(available())
-    rows = [("backend", "version", "modes", "warm start", "update", "data", "install")]
-    for name in known():
-        if name not in installed:
-            rows.append((name, "not installed", "", "", "", "", _install_hint(name)))
-            continue
-        cls = backend_class(name)
-        caps = cls.capabilities
-        warm = "primal+dual" if caps.warm_dual else "primal" if caps.warm_primal else "no"
-        rows.append((name, cls.version(), ",".join(caps.modes), warm,
-                     "".join(sorted(caps.update)) or "-", "sparse" if caps.sparse else "dense",
-                     "installed"))
-    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    for row in rows:
-        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip())
-    print("a plain qpsolvers name without a native backend (scs) picks 'qpsolvers:scs'")
-    return 0
-
-
-def _install_hint(name: str) -> str:
-    """What installs a backend that is missing."""
-    try:
-        backend_class(name)
-    except QPBenchError as exc:
-        return str(exc).split(": ", 1)[-1]
-    return ""
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``qpbench`` command."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -250,12 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     try:
-        if args.command == "list":
-            return _list()
-        if args.command == "export":
-            export_qp(load_trace(args.trace), args.step, args.out)
-            print(f"wrote QP {args.step} of {args.trace} to {args.out}")
-            return 0
+        if args.command in COMMANDS:
+            return COMMANDS[args.command](args)
         if args.command == "replay":
             return run_replay(args.trace, args.out, argv, _solvers(args.solvers),
                               _choices(args.modes, MODES, "modes"),

@@ -140,12 +140,12 @@ def _fly(  # type: ignore[no-untyped-def]
         case.solver or "", formulation.qp, mode=case.mode or "hot",
         profile=case.profile or "default", settings=options.settings.get(case.solver or "", {}),
     )
-    if options.record:
-        backend = TraceRecorder(backend)  # type: ignore[assignment]
-        recorders.append(backend)  # type: ignore[arg-type]
+    recorder = TraceRecorder(formulation.qp) if options.record else None
+    if recorder is not None:
+        recorders.append(recorder)
     if case.controller == "mpc":
         params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
-        controller = RecedingController(params, backend)
+        controller = RecedingController(params, backend, recorder=recorder)
         yield fly_lap(world.model, world.waypoints, controller, limits=options.limits), \
             controller.records
         return
@@ -154,7 +154,8 @@ def _fly(  # type: ignore[no-untyped-def]
     for _ in range(options.laps):
         safe_set = SafeSet.from_lap(previous.log.x, previous.log.u, previous.steps, world.waypoints,
                                     margin=form.margin)
-        controller = RecedingController(LMPCParameters(formulation, safe_set), backend)  # type: ignore[arg-type]
+        controller = RecedingController(LMPCParameters(formulation, safe_set), backend,  # type: ignore[arg-type]
+                                        recorder=recorder)
         previous = fly_lap(world.model, world.waypoints, controller, extra_steps=extra,
                            limits=options.limits)
         yield previous, controller.records

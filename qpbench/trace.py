@@ -36,7 +36,6 @@ from formulations.qp import Block, Layout, QPUpdate, SparseQP, WarmStart
 from qpbench import __version__
 from qpbench.errors import QPBenchError
 from qpbench.results import atomic_write
-from qpbench.solvers import Backend, SolveResult
 
 FORMAT = "qpbench-trace"
 VERSION = 1
@@ -47,23 +46,20 @@ class TraceError(QPBenchError):
 
 
 class TraceRecorder:
-    """Stands in for a backend: records every update and hint, then lets the backend solve."""
+    """Keeps every update and hint a controller hands its backend (before the clock starts)."""
 
-    def __init__(self, backend: Backend) -> None:
-        self.backend = backend
-        self.qp = backend.qp
-        self.accept_tolerance = backend.accept_tolerance
+    def __init__(self, qp: SparseQP) -> None:
+        self.qp = qp
         self.updates: list[QPUpdate] = []
         self.hints: list[WarmStart | None] = []
-        self._first = (backend.qp.P.copy(), backend.qp.A.copy())
+        self._first = (qp.P.copy(), qp.A.copy())
 
-    def solve(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
-        """Record, then solve with the wrapped backend."""
+    def record(self, update: QPUpdate, hint: WarmStart | None) -> None:
+        """Keep copies of one step's update and hint."""
         self.updates.append(QPUpdate(update.q.copy(), update.l.copy(), update.u.copy(),
                                      update.A_values.copy()))
         self.hints.append(None if hint is None else WarmStart(
             hint.x.copy(), None if hint.y is None else hint.y.copy()))
-        return self.backend.solve(update, hint)
 
     def save(self, path: Path, case: dict[str, Any]) -> None:
         """Write the recorded sequence as a trace file."""

@@ -102,6 +102,19 @@ class Track:
         """Total centreline length in metres."""
         return math.fsum(seg.length for seg in self.segments)
 
+    def as_data(self) -> dict[str, Any]:
+        """The track as the data :func:`parse_track` reads (for results files)."""
+        segments = []
+        for seg in self.segments:
+            raw: dict[str, Any] = {"length": seg.length}
+            if seg.is_arc:
+                raw["radius"] = seg.radius
+            if seg.vertical:
+                raw["vertical"] = True
+            segments.append(raw)
+        return {"name": self.name, "width": self.width, "height": self.height,
+                "segments": segments}
+
 
 def bundled_tracks() -> list[str]:
     """Names of the tracks shipped with qpbench."""

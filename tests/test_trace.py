@@ -33,8 +33,9 @@ def recorded(world, tmp_path_factory):
     safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints,
                                 margin=form.margin)
     params = LMPCParameters(world.lmpc(form), safe_set)
-    recorder = TraceRecorder(make_backend("piqp", params.formulation.qp))
-    controller = RecedingController(params, recorder)
+    recorder = TraceRecorder(params.formulation.qp)
+    controller = RecedingController(params, make_backend("piqp", params.formulation.qp),
+                                    recorder=recorder)
     x = lap.log.x[0]
     for _ in range(STEPS):
         x = world.model.step(x, controller.control(x))

@@ -57,13 +57,22 @@ class StepParameters(Protocol):
         """A known solution to start from before any solve succeeded, if there is one."""
 
 
+class Recorder(Protocol):
+    """Keeps the QP sequence (:class:`qpbench.trace.TraceRecorder`)."""
+
+    def record(self, update: QPUpdate, hint: WarmStart | None) -> None:
+        """Keep one step's update and hint."""
+
+
 class RecedingController:
     """Solve, check and apply the first input, one QP per step."""
 
     def __init__(
-        self, params: StepParameters, backend: Backend, tolerance: float | None = None
+        self, params: StepParameters, backend: Backend, tolerance: float | None = None,
+        recorder: Recorder | None = None,
     ) -> None:
         self.params = params
+        self.recorder = recorder
         self.formulation = params.formulation
         self.backend = backend
         self.tolerance = backend.accept_tolerance if tolerance is None else tolerance
@@ -97,6 +106,8 @@ class RecedingController:
             hint = None if first is None else WarmStart(first)
         if hint is not None:
             hint.x[self._x0] = x
+        if self.recorder is not None:
+            self.recorder.record(update, hint)
         t1 = time.perf_counter_ns()
         try:
             result = self.backend.solve(update, hint)

@@ -1,0 +1,139 @@
+"""The report's figures (PNG, matplotlib's Agg backend: no display needed).
+
+The paper's four figures are regenerated from a run: the track in 3D (Fig. 1), the LMPC
+learning curves (Fig. 2), the lateral and vertical deviations against path length (Fig. 3)
+and the speed against path length (Fig. 4); then the solve-time distributions and, when
+the run replayed a QP sequence, the performance profile.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from qpbench.geometry import Centreline  # noqa: E402
+from qpbench.track import Track  # noqa: E402
+
+PAPER_LMPC_S = 59.05
+"""The paper's LMPC lap time after 30 laps (OSQP)."""
+_COLOURS = {"lqr": "tab:blue", "mpc": "tab:orange", "lmpc": "tab:green"}
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def track_3d(track: Track, laps: dict[str, np.ndarray], path: Path) -> Path:
+    """Fig. 1: the centreline in 3D, with the chosen laps' flown paths."""
+    centre = Centreline(track)
+    s = np.linspace(0.0, centre.length, 2000)
+    p = centre.evaluate(s)[0]
+    fig = plt.figure(figsize=(7.5, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(p[:, 0], p[:, 1], p[:, 2], color="0.3", lw=1.0, ls="--", label="centreline")
+    for label, pos in laps.items():
+        ax.plot(pos[:, 0], pos[:, 1], pos[:, 2], lw=1.2, label=label,
+                color=_COLOURS.get(label.split()[0]))
+    ax.scatter([0.0], [0.0], [0.0], color="k", s=20, label="start / finish")
+    ax.set_xlabel("x1 (m)")
+    ax.set_ylabel("x2 (m)")
+    ax.set_zlabel("x3 (m)")
+    ax.set_title(f"Track '{track.name}': {centre.length:.1f} m, tube "
+                 f"{track.width:g} x {track.height:g} m")
+    ax.legend(loc="upper left", fontsize=8)
+    return _save(fig, path)
+
+
+def learning_curves(curves: dict[str, list[float]], first: float | None, path: Path) -> Path:
+    """Fig. 2: LMPC lap time against lap number, one line per case, from the LQR lap."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for label, times in curves.items():
+        laps = np.arange(1, len(times) + 1)
+        if first is not None:
+            laps, times = np.r_[0, laps], [first, *times]
+        ax.plot(laps, times, marker="o", ms=3, lw=1.2, label=label)
+    ax.axhline(PAPER_LMPC_S, color="0.5", ls=":", lw=1, label="paper, lap 30 (OSQP)")
+    ax.set_xlabel("LMPC lap")
+    ax.set_ylabel("lap time (s)")
+    ax.set_title("LMPC learning curves (lap 0 is the LQR lap)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def unwrapped(s: np.ndarray, length: float) -> np.ndarray:
+    """Path length along a lap without the jump at the finish line (it may start below 0)."""
+    return np.unwrap(s, period=length)
+
+
+def deviations(laps: dict[str, dict[str, np.ndarray]], bounds: tuple[float, float],
+               length: float, path: Path) -> Path:
+    """Fig. 3: lateral and vertical deviation against path length, with the tube."""
+    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
+    for ax, key, bound, name in zip(axes, ("e_l", "e_n"), bounds, ("lateral", "vertical")):
+        for label, lap in laps.items():
+            ax.plot(unwrapped(lap["s"], length), lap[key], lw=1.0, label=label,
+                    color=_COLOURS.get(label.split()[0]))
+        for sign in (-1, 1):
+            ax.axhline(sign * bound, color="k", lw=0.8, ls="--")
+        ax.set_ylabel(f"{name} e (m)")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper right")
+    axes[0].set_title("Deviation from the centreline (dashed: the tube)")
+    axes[1].set_xlabel("path length s (m)")
+    return _save(fig, path)
+
+
+def speeds(laps: dict[str, dict[str, np.ndarray]], length: float, path: Path) -> Path:
+    """Fig. 4: speed against path length."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    for label, lap in laps.items():
+        ax.plot(unwrapped(lap["s"], length)[1:], lap["speed"], lw=1.0, label=label,
+                color=_COLOURS.get(label.split()[0]))
+    ax.set_xlabel("path length s (m)")
+    ax.set_ylabel("speed (m/s)")
+    ax.set_title("Speed along the track")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def solve_times(times: dict[str, np.ndarray], path: Path) -> Path:
+    """Empirical distribution of each case's solve times (log scale)."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for label, t in times.items():
+        t = np.sort(t[np.isfinite(t) & (t > 0)])
+        if t.size:
+            ax.step(t, np.arange(1, t.size + 1) / t.size, where="post", lw=1.2, label=label)
+    ax.axvline(50.0, color="k", ls=":", lw=1, label="50 ms sampling period")
+    ax.set_xscale("log")
+    ax.set_xlabel("backend call per step (ms)")
+    ax.set_ylabel("share of steps")
+    ax.set_title("Solve-time distributions (closed loop)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def performance_profile(tau: list[float], shares: dict[str, list[float]], path: Path) -> Path:
+    """Dolan-More performance profiles of the replayed sequence."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for label, share in shares.items():
+        ax.step(tau, share, where="post", lw=1.2, label=label)
+    ax.set_xscale("log")
+    ax.set_xlabel("tau: within this factor of the fastest solver on a QP")
+    ax.set_ylabel("share of QPs solved")
+    ax.set_ylim(0, 1.02)
+    ax.set_title("Performance profile (replayed QP sequence)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    return _save(fig, path)

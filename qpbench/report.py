@@ -1,0 +1,217 @@
+"""The run report: Markdown with PNG figures, readable on GitHub, and the solver choice.
+
+``write_report(DIR)`` reads ``results.json``, ``laps.npz``, ``solves.csv`` and, when the
+run replayed a QP sequence, ``replay.json``, and writes ``DIR/report.md`` with its figures
+in ``DIR/figures/``. It runs at the end of every ``qpbench run`` and again with
+``qpbench report DIR``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from qpbench import figures
+from qpbench.choice import recommend, success_rate
+from qpbench.errors import QPBenchError
+from qpbench.results import atomic_write, load_results
+from qpbench.track import Track, load_track, parse_track
+
+
+def write_report(out: Path) -> Path:
+    """Render ``out/report.md`` and its figures from the run's files."""
+    doc = load_results(out)
+    cases = doc["cases"]
+    meta = doc["meta"]
+    try:
+        with np.load(out / "laps.npz", allow_pickle=False) as data:
+            traces = {key: data[key] for key in data.files}
+    except (OSError, ValueError) as exc:
+        raise QPBenchError(f"cannot read the lap traces in '{out}': {exc}") from exc
+    calls, accuracy = _solve_columns(out / "solves.csv")
+    replay = _replay(out / "replay.json")
+    fig_dir = out / "figures"
+    fig_dir.mkdir(exist_ok=True)
+    drawn = _figures(_track(meta, cases), cases, traces, calls, replay, fig_dir)
+    lines = _header(meta) + _summary_table(cases, accuracy) + _figure_section(drawn, out)
+    lines += _replay_section(replay) + recommend(cases, accuracy, meta) + _reading()
+    path = out / "report.md"
+    atomic_write(path, "\n".join(lines).encode())
+    return path
+
+
+def _track(meta: dict[str, Any], cases: list[dict[str, Any]]) -> Track:
+    if "track" in meta:
+        return parse_track(meta["track"])
+    return load_track(cases[0]["track"])
+
+
+def _solve_columns(path: Path) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    """Per case: the backend call times (ms) and the median of max(primal, dual) relative."""
+    calls: dict[str, list[float]] = {}
+    worst: dict[str, list[float]] = {}
+    try:
+        with open(path, newline="") as fh:
+            for row in csv.DictReader(fh):
+                case = row["case"]
+                calls.setdefault(case, []).append(float(row["call_ns"]) / 1e6)
+                p, d = float(row["primal_residual_rel"]), float(row["dual_residual_rel"])
+                worst.setdefault(case, []).append(max(p, d) if np.isfinite(d) else np.nan)
+    except (OSError, KeyError, ValueError) as exc:
+        raise QPBenchError(f"cannot read '{path}': {exc}") from exc
+    accuracy = {c: float(np.nanmedian(v)) if np.isfinite(v).any() else float("nan")
+                for c, v in worst.items()}
+    return {c: np.array(v) for c, v in calls.items()}, accuracy
+
+
+def _replay(path: Path) -> dict[str, Any] | None:
+    if not path.exists():
+        return None
+    try:
+        return dict(json.loads(path.read_text()))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise QPBenchError(f"cannot read '{path}': {exc}") from exc
+
+
+def _lap(traces: dict[str, np.ndarray], case: str, lap: int) -> dict[str, np.ndarray]:
+    prefix = f"{case}/lap{lap}/"
+    return {k[len(prefix):]: v for k, v in traces.items() if k.startswith(prefix)}
+
+
+def _shown_laps(cases: list[dict[str, Any]]) -> list[tuple[str, str, int]]:
+    """(label, case id, lap) of the laps the paper's figures show: LQR, MPC, LMPC's last."""
+    shown = []
+    for controller in ("lqr", "mpc", "lmpc"):
+        case = next((c for c in cases if c["controller"] == controller and c["laps"]), None)
+        if case is None:
+            continue
+        lap = len(case["laps"])
+        who = "" if controller == "lqr" else f" ({case['solver']}, {case['constraints']})"
+        label = f"{controller}{' lap ' + str(lap) if controller == 'lmpc' else ''}{who}"
+        shown.append((label, case["id"], lap))
+    return shown
+
+
+def _figures(track: Track, cases: list[dict[str, Any]], traces: dict[str, np.ndarray],
+             calls: dict[str, np.ndarray], replay: dict[str, Any] | None,
+             fig_dir: Path) -> dict[str, Path]:
+    shown = {label: _lap(traces, case, lap) for label, case, lap in _shown_laps(cases)}
+    drawn = {"track": figures.track_3d(track, {k: v["position"] for k, v in shown.items()},
+                                       fig_dir / "track.png")}
+    curves = {c["id"]: [lap["lap_time_s"] for lap in c["laps"]]
+              for c in cases if c["controller"] == "lmpc" and c["laps"]}
+    lqr = next((c["laps"][0]["lap_time_s"] for c in cases
+                if c["controller"] == "lqr" and c["laps"]), None)
+    if curves:
+        drawn["learning"] = figures.learning_curves(curves, lqr, fig_dir / "learning.png")
+    if shown:
+        bounds, length = (track.half_width, track.half_height), track.length
+        drawn["deviation"] = figures.deviations(shown, bounds, length,
+                                                fig_dir / "deviation.png")
+        drawn["speed"] = figures.speeds(shown, length, fig_dir / "speed.png")
+    if calls:
+        drawn["solve_times"] = figures.solve_times(calls, fig_dir / "solve_times.png")
+    if replay and replay["performance_profile"]["share"]:
+        profile = replay["performance_profile"]
+        drawn["profile"] = figures.performance_profile(profile["tau"], profile["share"],
+                                                       fig_dir / "profile.png")
+    return drawn
+
+
+def _header(meta: dict[str, Any]) -> list[str]:
+    machine = meta["machine"]
+    versions = ", ".join(f"{k} {v}" for k, v in meta.get("solver_versions", {}).items())
+    return [
+        "# qpbench report", "",
+        f"- command: `{' '.join(meta['command'])}`",
+        f"- machine: {machine['cpu']}, {machine['cores']} cores, {machine['system']} "
+        f"{machine['release']}; BLAS threads pinned to {meta.get('threads', 'unknown')}",
+        f"- qpbench {meta['qpbench_version']}, Python {meta['python']}, "
+        f"NumPy {meta['numpy']}; solvers: {versions or 'none'}",
+        f"- started {meta['start_time']}", "",
+    ]
+
+
+def _fmt(value: Any, spec: str = ".2f") -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "-"
+    return format(value, spec)
+
+
+def _summary_table(cases: list[dict[str, Any]], accuracy: dict[str, float]) -> list[str]:
+    lines = ["## Cases", "",
+             "| case | status | laps | last lap s | best lap s | max out m | solved % | "
+             "call median / p99 / max ms | iterations (median) | residual (median) | "
+             "failures | longest streak | over 50 ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in cases:
+        laps, s = c["laps"], c["solves"]
+        times = [lap["lap_time_s"] for lap in laps]
+        out = max((lap["max_track_violation_m"] for lap in laps), default=None)
+        call = s.get("call_ms") or s["solve_ms"]
+        status = c["status"] if not c["error"] else f"{c['status']}: {c['error']}"
+        lines.append(
+            f"| {c['id']} | {status} | {len(laps)} | {_fmt(times[-1] if times else None)} | "
+            f"{_fmt(min(times) if times else None)} | {_fmt(out, '.3f')} | "
+            f"{_fmt(100 * success_rate(c) if s['count'] else None, '.1f')} | "
+            f"{_fmt(call.get('median'), '.2f')} / {_fmt(call.get('p99'), '.2f')} / "
+            f"{_fmt(call.get('max'), '.1f')} | {_fmt(s['iterations'].get('median'), '.0f')} | "
+            f"{_fmt(accuracy.get(c['id']), '.1e')} | {s['failed']} | "
+            f"{max((lap['max_failure_streak'] for lap in laps), default=0)} | "
+            f"{s.get('deadline_misses', '-')} |")
+    return lines + ["", "Residual: the median over the solves of the larger of the relative "
+                    "primal and dual residuals, computed by the harness. Failures apply the "
+                    "shifted previous plan.", ""]
+
+
+_CAPTIONS = {
+    "track": "Fig. 1: the track and the laps flown by LQR, MPC and the last LMPC lap.",
+    "learning": "Fig. 2: LMPC lap times, each case learning from the LQR lap.",
+    "deviation": "Fig. 3: lateral and vertical deviation along the track.",
+    "speed": "Fig. 4: speed along the track.",
+    "solve_times": "Backend call per step, every case (closed loop: each flies its own laps).",
+    "profile": "Performance profile on one replayed QP sequence (identical QPs for all).",
+}
+
+
+def _figure_section(drawn: dict[str, Path], out: Path) -> list[str]:
+    lines = ["## Figures", ""]
+    for key, path in drawn.items():
+        lines += [f"![{_CAPTIONS[key]}]({path.relative_to(out).as_posix()})", "",
+                  f"*{_CAPTIONS[key]}*", ""]
+    return lines
+
+
+def _replay_section(replay: dict[str, Any] | None) -> list[str]:
+    if replay is None:
+        return []
+    case = replay["meta"].get("trace", {})
+    lines = ["## Open loop: one QP sequence for every solver", "",
+             f"The {replay['meta']['qps']} QPs of `{case.get('id', '?')}`, replayed with the "
+             f"recorded hints; reference: {replay['meta'].get('reference_solver')} at 1e-9.",
+             "", "| backend | solved % | call median / p99 ms | objective error (median) | "
+             "max abs u0 - u0_ref | note |", "|---|---|---|---|---|---|"]
+    for e in replay["entries"]:
+        if e["status"] != "ok":
+            lines.append(f"| {e['id']} | {e['status']} | | | | {e.get('error', '')} |")
+            continue
+        lines.append(
+            f"| {e['id']} | {_fmt(100 * e['success_rate'], '.1f')} | "
+            f"{_fmt(e['call_ms']['median'], '.3f')} / {_fmt(e['call_ms']['p99'], '.3f')} | "
+            f"{_fmt(e['objective_error']['median'], '.1e')} | {_fmt(e['u0_error']['max'], '.2e')}"
+            f" | {e.get('warning') or ''} |")
+    return lines + [""]
+
+
+def _reading() -> list[str]:
+    return ["## How to read this report", "",
+            "Lap times are steps x 0.05 s. *max out* is the largest distance outside the "
+            "tube on a lap; a lap time means little without it. *solved %* counts the "
+            "solves that reported success and whose residuals the harness found within "
+            "the profile's tolerance; the others applied the shifted previous plan. In the "
+            "closed loop each solver flies its own laps, so its QPs differ from the "
+            "others'; the open-loop table, when present, compares identical QPs.", ""]
