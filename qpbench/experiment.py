@@ -97,19 +97,43 @@ class CaseRun:
     """The QP sequence, when the options asked to record it."""
 
 
+Lap = tuple[LapResult, list[tuple]]
+"""One lap's result and its solve records."""
+
+
+@dataclass
+class CaseOutcome:
+    """How a case ended, before its results are collected."""
+
+    laps: list[Lap]
+    status: str
+    error: str | None
+    recorder: TraceRecorder | None = None
+
+
 def run_case(
     world: World, case: Case, options: RunOptions,
     on_lap: Callable[[Case, LapResult, int], None] | None = None,
 ) -> CaseRun:
-    """Run one case to its end, whatever happens inside it."""
-    laps: list[tuple[LapResult, list[tuple]]] = []
+    """Run one case to its end in this process, whatever happens inside it."""
+    def progress(lap: Lap, number: int) -> None:
+        if on_lap is not None:
+            on_lap(case, lap[0], number)
+
+    return collect(case, fly_case(world, case, options, progress), options)
+
+
+def fly_case(
+    world: World, case: Case, options: RunOptions, on_lap: Callable[[Lap, int], None]
+) -> CaseOutcome:
+    """Fly a case's laps, handing each to ``on_lap`` as it finishes; never raises."""
+    laps: list[Lap] = []
     recorders: list[TraceRecorder] = []
     status, error = "ok", None
     try:
         for lap in _fly(world, case, options, recorders):
             laps.append(lap)
-            if on_lap is not None:
-                on_lap(case, lap[0], len(laps))
+            on_lap(lap, len(laps))
             if not lap[0].completed:
                 status, error = "failed", f"lap {len(laps)}: {lap[0].reason}"
                 break
@@ -122,8 +146,13 @@ def run_case(
     except Exception as exc:  # the harness boundary: a crash becomes a result
         log.exception("case %s crashed", case.id)
         status, error = "crashed", f"{type(exc).__name__}: {exc}"
-    run = _collect(case, laps, status, error, options.budget_ms)
-    run.recorder = recorders[0] if recorders else None
+    return CaseOutcome(laps, status, error, recorders[0] if recorders else None)
+
+
+def collect(case: Case, outcome: CaseOutcome, options: RunOptions) -> CaseRun:
+    """The results entry, solve rows and lap traces of a case's outcome."""
+    run = _collect(case, outcome.laps, outcome.status, outcome.error, options.budget_ms)
+    run.recorder = outcome.recorder
     return run
 
 

@@ -81,6 +81,32 @@ class ResultsWriter:
         csv.writer(self._csv).writerow(self.columns)
         self._traces: dict[str, np.ndarray] = {}
 
+    @classmethod
+    def resume(cls, out: Path, solve_fields: tuple[str, ...]) -> ResultsWriter:
+        """A writer that goes on with the run in ``out``, keeping every finished case."""
+        doc = load_results(out)
+        writer = cls(out, doc["meta"], solve_fields)
+        try:
+            with open(out / "solves.csv", newline="") as fh:
+                rows = list(csv.reader(fh))
+            with np.load(out / "laps.npz", allow_pickle=False) as data:
+                traces = {key: data[key] for key in data.files}
+        except (OSError, ValueError) as exc:
+            raise QPBenchError(f"cannot resume '{out}': its tables are unreadable ({exc})") \
+                from exc
+        if not rows or tuple(rows[0]) != writer.columns:
+            raise QPBenchError(f"cannot resume '{out}': solves.csv has other columns")
+        kept = {c["id"] for c in doc["cases"]}
+        writer.cases = list(doc["cases"])
+        csv.writer(writer._csv).writerows(r for r in rows[1:] if r and r[0] in kept)
+        writer._traces = {k: v for k, v in traces.items() if k.rsplit("/", 2)[0] in kept}
+        return writer
+
+    @property
+    def finished(self) -> set[str]:
+        """Ids of the cases already written."""
+        return {c["id"] for c in self.cases}
+
     @property
     def results_path(self) -> Path:
         """Where ``results.json`` goes."""

@@ -111,10 +111,13 @@ class RecedingController:
         t1 = time.perf_counter_ns()
         try:
             result = self.backend.solve(update, hint)
+        except MemoryError:
+            raise  # the process is in trouble: the case ends as crashed
         except Exception as exc:  # a backend crash is one failed step, recorded as such
             message = f"{type(exc).__name__}: {exc}"
             result = SolveResult(Status.ERROR, None, None, 0, message=message)
         t2 = time.perf_counter_ns()
+        result = self._well_formed(result)
         res = None if result.x is None else self.checker(result.x, result.y)
         reason = self._failure(result, res)
         if not reason:
@@ -130,6 +133,19 @@ class RecedingController:
         )
         self._step += 1
         return u
+
+    def _well_formed(self, result: SolveResult) -> SolveResult:
+        """The result, or an error result when its vectors have the wrong shape or type."""
+        qp = self.formulation.qp
+        for name, size in (("x", qp.n), ("y", qp.m)):
+            v = getattr(result, name)
+            if v is not None and (not isinstance(v, np.ndarray) or v.shape != (size,)
+                                  or v.dtype != np.float64):
+                got = getattr(v, "shape", type(v).__name__)
+                return SolveResult(Status.ERROR, None, None, result.iterations,
+                                   result.setup_ns, result.update_ns, result.solve_ns,
+                                   message=f"malformed {name}: {got}, expected ({size},) floats")
+        return result
 
     def _failure(self, result: SolveResult, res: Residuals | None) -> str:
         """Why the step's solution cannot be applied, or "" when it can."""

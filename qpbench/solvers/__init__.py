@@ -20,7 +20,7 @@ from qpbench.solvers.qpsolvers_ import PREFIX, generic_backend, install_hint, qp
 
 __all__ = [
     "MODES", "PROFILES", "Backend", "BackendInfo", "Capabilities", "SolveResult", "Status",
-    "available", "backend_class", "known", "make_backend", "resolve",
+    "available", "backend_class", "known", "make_backend", "register", "resolve",
 ]
 
 
@@ -53,6 +53,16 @@ ALIASES = {"proxqp": "proxsuite"}
 """Plain qpsolvers names that pick a native backend of another name."""
 
 
+_REGISTERED: dict[str, type[Backend]] = {}
+
+
+def register(cls: type[Backend]) -> None:
+    """Make a backend class known under its ``name`` (a plug-in, or a test's fault)."""
+    if cls.name in _KNOWN or cls.name.startswith(PREFIX):
+        raise ConfigError(f"backend name '{cls.name}' is taken")
+    _REGISTERED[cls.name] = cls
+
+
 def known() -> list[str]:
     """Names of every backend qpbench knows, installed or not.
 
@@ -60,13 +70,13 @@ def known() -> list[str]:
     interface for. A plain qpsolvers name with no native backend (``scs``) is the
     generic backend too, and is accepted though not listed twice.
     """
-    return sorted(_KNOWN) + [PREFIX + name for name in qpsolvers_names()]
+    return sorted({*_KNOWN, *_REGISTERED}) + [PREFIX + name for name in qpsolvers_names()]
 
 
 def resolve(name: str) -> str:
     """The canonical backend name of ``name``: native when there is one, else generic."""
     name = ALIASES.get(name, name)
-    if name in _KNOWN or name.startswith(PREFIX):
+    if name in _KNOWN or name in _REGISTERED or name.startswith(PREFIX):
         return name
     if name in qpsolvers_names():
         return PREFIX + name
@@ -85,6 +95,8 @@ def backend_class(name: str) -> type[Backend]:
 
     """
     name = resolve(name)
+    if name in _REGISTERED:
+        return _REGISTERED[name]
     if name.startswith(PREFIX):
         return _generic(name[len(PREFIX):])
     info = _KNOWN[name]

@@ -1,0 +1,86 @@
+"""Parsing of command-line values: lists of names, numbers, solver settings."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+from qpbench.errors import QPBenchError
+from qpbench.solvers import available, resolve
+
+
+class UsageError(QPBenchError):
+    """Bad command-line input."""
+
+
+def choices(text: str, allowed: tuple[str, ...] | list[str], what: str) -> list[str]:
+    """Comma-separated names, each one of ``allowed``, without repeats."""
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise UsageError(f"--{what} needs at least one value")
+    for item in items:
+        if item not in allowed:
+            raise UsageError(f"unknown {what[:-1]} '{item}' (choose from {', '.join(allowed)})")
+    return list(dict.fromkeys(items))
+
+
+def solvers(text: str) -> list[str]:
+    """Backend names, canonical; ``all`` is every installed backend."""
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise UsageError("--solvers needs at least one value")
+    names: list[str] = []
+    for item in items:
+        names.extend(available() if item == "all" else [resolve(item)])
+    return list(dict.fromkeys(names))
+
+
+def positive_float(text: str) -> float:
+    """A positive finite number (an argparse type)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """A whole number of at least 1 (an argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def setting_value(text: str) -> Any:
+    """A solver setting's value: a boolean, a whole number, a finite number, or text."""
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for kind in (int, float):
+        try:
+            value = kind(text)
+        except ValueError:
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            raise UsageError(f"--set value must be finite, got '{text}'")
+        return value
+    return text
+
+
+def settings(pairs: list[str]) -> dict[str, dict[str, Any]]:
+    """``SOLVER.SETTING=VALUE`` pairs, per canonical backend name."""
+    out: dict[str, dict[str, Any]] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        solver, dot, name = key.partition(".")
+        if not sep or not dot or not solver or not name:
+            raise UsageError(f"--set takes SOLVER.SETTING=VALUE, got '{pair}'")
+        out.setdefault(resolve(solver), {})[name] = setting_value(value)
+    return out

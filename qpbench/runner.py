@@ -1,0 +1,103 @@
+"""``qpbench run``: plan the cases, run each in its worker, write results, replay, report."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from dataclasses import replace
+from typing import Any
+
+from threadpoolctl import threadpool_limits
+
+from qpbench import options as opt
+from qpbench.controllers.receding import SOLVE_FIELDS
+from qpbench.experiment import CONTROLLERS, RunOptions, plan_cases, run_case
+from qpbench.replay import run_replay
+from qpbench.report import write_report
+from qpbench.results import ResultsWriter, metadata
+from qpbench.sim import LapLimits
+from qpbench.solvers import MODES, PROFILES, backend_class
+from qpbench.trace import TraceRecorder
+from qpbench.track import load_track
+from qpbench.world import CONSTRAINTS, World
+
+log = logging.getLogger("qpbench")
+
+
+def run_command(args: argparse.Namespace, argv: list[str]) -> int:
+    """Run the experiment the options describe; 0 when it ran to its end."""
+    controllers = opt.choices(args.controllers, CONTROLLERS, "controllers")
+    solvers = opt.solvers(args.solvers)
+    modes = opt.choices(args.modes, MODES, "modes")
+    profiles = opt.choices(args.profiles, PROFILES, "profiles")
+    forms = opt.choices(args.constraints, CONSTRAINTS, "constraints")
+    settings = opt.settings(args.set)
+    track = load_track(args.track)
+    needs_solver = any(c != "lqr" for c in controllers)
+    versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
+    for name, values in settings.items():
+        backend_class(name).check_settings(values)
+    world = World(track)
+    cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
+                       track.name)
+    solver_cases = [c for c in cases if c.solver is not None]
+    if args.record is not None and len(solver_cases) != 1:
+        raise opt.UsageError(f"--record needs exactly one MPC or LMPC case, the options make "
+                         f"{len(solver_cases)}")
+    meta = {**metadata(["qpbench", *argv], versions), "threads": 1,
+            "track": track.as_data()}
+    writer = ResultsWriter(args.out, meta, SOLVE_FIELDS)
+    options = RunOptions(laps=args.laps, settings=settings,
+                         limits=LapLimits(max_excursion_m=args.max_excursion),
+                         budget_ms=args.budget_ms)
+    replay_case = next((c for c in solver_cases if c.controller == "mpc"), None)
+    replayed: TraceRecorder | None = None
+    with threadpool_limits(limits=1):  # BLAS and OpenMP: one thread while measuring
+        for case in cases:
+            record = args.record is not None or (args.replay and case == replay_case)
+            run = run_case(world, case, replace(options, record=record),
+                           on_lap=None if args.quiet else _progress)
+            writer.add(run.entry, run.rows, run.traces)
+            print(_case_line(run.entry))
+            if run.recorder is not None and args.record is not None:
+                run.recorder.save(args.record, _case_meta(run.entry))
+                print(f"recorded {len(run.recorder.updates)} QPs in {args.record}")
+            if case == replay_case and run.recorder is not None and run.recorder.updates:
+                replayed = run.recorder
+                replayed.save(args.out / "mpc.trace.npz", _case_meta(run.entry))
+    print(f"wrote {writer.results_path}, {args.out / 'solves.csv'} and {args.out / 'laps.npz'}")
+    if replayed is not None and args.replay:
+        print(f"replaying the {len(replayed.updates)} QPs of {replay_case.id} "  # type: ignore[union-attr]
+              "with every backend of the run")
+        run_replay(args.out / "mpc.trace.npz", args.out, argv, solvers, modes, profiles,
+                   settings, repeats=1)
+    print(f"report: {write_report(args.out)}")
+    return 0
+
+
+def _case_meta(entry: dict[str, Any]) -> dict[str, Any]:
+    keys = ("id", "controller", "solver", "mode", "profile", "track", "constraints")
+    return {k: entry[k] for k in keys} | {"laps": len(entry["laps"])}
+
+
+def _progress(case: Any, lap: Any, number: int) -> None:
+    log.info("%s lap %d: %.2f s, %.3f m outside", case.id, number, lap.lap_time_s,
+             lap.max_excursion_m)
+
+
+def _case_line(entry: dict[str, Any]) -> str:
+    laps = entry["laps"]
+    times = ", ".join(f"{lap['lap_time_s']:.2f}" for lap in laps[-3:])
+    worst = max((lap["max_track_violation_m"] for lap in laps), default=0.0)
+    head = f"{entry['id']}: {entry['status']}"
+    if entry["error"]:
+        head += f" ({entry['error']})"
+    if not laps:
+        return head
+    more = f"last laps {times} s" if len(laps) > 1 else f"lap time {laps[0]['lap_time_s']:.2f} s"
+    solves = entry["solves"]
+    tail = ""
+    if solves["count"]:
+        tail = (f"; {solves['count']} solves, {solves['failed']} failed, median "
+                f"{solves['solve_ms']['median']:.2f} ms")
+    return f"{head}; {len(laps)} lap(s), {more}, at most {worst:.3f} m outside the tube{tail}"
