@@ -16,7 +16,9 @@ from qpbench import options as opt
 from qpbench.commands import COMMANDS
 from qpbench.errors import QPBenchError
 from qpbench.experiment import CONTROLLERS, LAPS
+from qpbench.isolation import CASE_TIMEOUT_S
 from qpbench.replay import run_replay
+from qpbench.results import load_results
 from qpbench.runner import run_command
 from qpbench.sim import LapLimits
 from qpbench.solvers import MODES, PROFILES
@@ -57,6 +59,15 @@ def build_parser() -> argparse.ArgumentParser:
                      help="record the QP sequence of the run's one MPC or LMPC case")
     run.add_argument("--no-replay", dest="replay", action="store_false",
                      help="skip replaying the MPC lap's QPs across the run's backends")
+    run.add_argument("--case-timeout", type=opt.positive_float, default=CASE_TIMEOUT_S,
+                     metavar="S", help="wall-clock limit of one case, in its worker process "
+                                       f"(default {CASE_TIMEOUT_S:g})")
+    run.add_argument("--in-process", action="store_true",
+                     help="run the cases in this process (no isolation, no time limit)")
+    run.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                     help="finish the interrupted run in DIR, keeping its finished cases")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the results already in --out")
     run.add_argument("-q", "--quiet", action="store_true", help="only the final summary")
     sub.add_parser("list", help="backends known, installed, versions and capabilities")
     rep = sub.add_parser("replay", help="solve a recorded QP sequence with each backend")
@@ -96,6 +107,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _resumed(parser: argparse.ArgumentParser, argv: list[str], out: Path) -> argparse.Namespace:
+    """The options of the run in ``out``, to finish it."""
+    others = [a for a in argv[1:] if not a.startswith("--resume") and a != str(out)]
+    if others:
+        raise opt.UsageError(f"--resume DIR takes no other options (got {' '.join(others)}): "
+                             "the run goes on with its own")
+    stored = load_results(out)["meta"]["command"][1:]
+    args = parser.parse_args([*stored, "--out", str(out)])
+    args.resume, args.overwrite = out, False
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``qpbench`` command."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -105,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     try:
+        if args.command == "run" and args.resume is not None:
+            args = _resumed(parser, argv, args.resume)
         if args.command in COMMANDS:
             return COMMANDS[args.command](args)
         if args.command == "replay":

@@ -11,14 +11,15 @@ from threadpoolctl import threadpool_limits
 
 from qpbench import options as opt
 from qpbench.controllers.receding import SOLVE_FIELDS
-from qpbench.experiment import CONTROLLERS, RunOptions, plan_cases, run_case
+from qpbench.experiment import CONTROLLERS, Case, RunOptions, plan_cases, run_case
+from qpbench.isolation import run_isolated
 from qpbench.replay import run_replay
 from qpbench.report import write_report
 from qpbench.results import ResultsWriter, metadata
 from qpbench.sim import LapLimits
 from qpbench.solvers import MODES, PROFILES, backend_class
 from qpbench.trace import TraceRecorder
-from qpbench.track import load_track
+from qpbench.track import Track, load_track
 from qpbench.world import CONSTRAINTS, World
 
 log = logging.getLogger("qpbench")
@@ -44,9 +45,8 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     if args.record is not None and len(solver_cases) != 1:
         raise opt.UsageError(f"--record needs exactly one MPC or LMPC case, the options make "
                          f"{len(solver_cases)}")
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1,
-            "track": track.as_data()}
-    writer = ResultsWriter(args.out, meta, SOLVE_FIELDS)
+    writer = _writer(args, argv, versions, track)
+    finished = writer.finished
     options = RunOptions(laps=args.laps, settings=settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
                          budget_ms=args.budget_ms)
@@ -54,9 +54,11 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     replayed: TraceRecorder | None = None
     with threadpool_limits(limits=1):  # BLAS and OpenMP: one thread while measuring
         for case in cases:
+            if case.id in finished:
+                print(f"{case.id}: finished before, kept")
+                continue
             record = args.record is not None or (args.replay and case == replay_case)
-            run = run_case(world, case, replace(options, record=record),
-                           on_lap=None if args.quiet else _progress)
+            run = _run_one(args, world, case, replace(options, record=record))
             writer.add(run.entry, run.rows, run.traces)
             print(_case_line(run.entry))
             if run.recorder is not None and args.record is not None:
@@ -73,6 +75,27 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
                    settings, repeats=1)
     print(f"report: {write_report(args.out)}")
     return 0
+
+
+def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
+            track: Track) -> ResultsWriter:
+    """A writer for a new run, or one that goes on with the run being resumed."""
+    if args.resume is not None:
+        writer = ResultsWriter.resume(args.out, SOLVE_FIELDS)
+        writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
+        return writer
+    if (args.out / "results.json").exists() and not args.overwrite:
+        raise opt.UsageError(f"'{args.out}' already holds a run's results: --resume "
+                             f"{args.out} finishes it, --overwrite replaces it")
+    meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track.as_data()}
+    return ResultsWriter(args.out, meta, SOLVE_FIELDS)
+
+
+def _run_one(args: argparse.Namespace, world: World, case: Case, options: RunOptions) -> Any:
+    on_lap = None if args.quiet else _progress
+    if args.in_process:
+        return run_case(world, case, options, on_lap=on_lap)
+    return run_isolated(world, case, options, args.case_timeout, on_lap=on_lap)
 
 
 def _case_meta(entry: dict[str, Any]) -> dict[str, Any]:

@@ -1,0 +1,159 @@
+"""Runs that survive: faulty solvers in worker processes, timeouts, and resume."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from qpbench.cli import main
+from qpbench.results import load_results
+from qpbench.solvers import SolveResult, backend_class, register
+
+PIQP = backend_class("piqp")
+
+
+def faulty(name, fault, after=5):
+    """A PIQP backend that misbehaves from its ``after``-th solve on."""
+
+    class Faulty(PIQP):
+        def _solve(self):
+            self.calls = getattr(self, "calls", 0) + 1
+            result = super()._solve()
+            if self.calls < after:
+                return result
+            return fault(self, result)
+
+    Faulty.name = name
+    return Faulty
+
+
+def _abort(self, result):
+    os.abort()
+
+
+def _hang(self, result):
+    time.sleep(600)
+
+
+def _raise(self, result):
+    raise RuntimeError("deliberate failure")
+
+
+def _memory(self, result):
+    raise MemoryError("deliberately out of memory")
+
+
+def _garbage(self, result):
+    return SolveResult(result.status, np.ones(3), result.y, result.iterations)
+
+
+def _nan(self, result):
+    return SolveResult(result.status, np.full_like(result.x, np.nan), result.y, 7)
+
+
+FAULTS = {"t-abort": _abort, "t-hang": _hang, "t-raise": _raise, "t-memory": _memory,
+          "t-garbage": _garbage, "t-nan": _nan}
+for _name, _fault in FAULTS.items():
+    register(faulty(_name, _fault))
+
+MPC_LOOP = ["--controllers", "mpc", "--track", "loop", "--no-replay", "-q"]
+
+
+def cases_of(out):
+    return {c["solver"]: c for c in load_results(out)["cases"]}
+
+
+def test_faulty_solvers_end_their_own_case_only(tmp_path):
+    out = tmp_path / "run"
+    solvers = "t-abort,t-hang,t-memory,piqp"
+    assert main(["--solvers", solvers, *MPC_LOOP, "--case-timeout", "15", "--out",
+                 str(out)]) == 0
+    cases = cases_of(out)
+    assert cases["t-abort"]["status"] == "crashed"
+    assert "signal SIGABRT" in cases["t-abort"]["error"]
+    assert cases["t-hang"]["status"] == "timeout" and "15 s" in cases["t-hang"]["error"]
+    assert cases["t-memory"]["status"] == "crashed"
+    assert "MemoryError" in cases["t-memory"]["error"]
+    assert cases["piqp"]["status"] == "ok" and cases["piqp"]["laps"][0]["completed"]
+
+
+@pytest.mark.parametrize(("solver", "reason"), [
+    ("t-raise", "status error: RuntimeError: deliberate failure"),
+    ("t-garbage", "status error: malformed x: (3,), expected"),
+    ("t-nan", "residuals outside 0.001"),
+])
+def test_bad_answers_are_recorded_failures(tmp_path, solver, reason):
+    out = tmp_path / solver
+    assert main(["--solvers", solver, *MPC_LOOP, "--out", str(out)]) == 0
+    case = cases_of(out)[solver]
+    assert case["status"] == "failed"  # flying on shifted plans, the lap fails by its limits
+    lap = case["laps"][0]
+    assert not lap["completed"] and lap["reason"]
+    assert lap["solver_failures"] == lap["solves"] - 4
+    assert lap["max_failure_streak"] == lap["solves"] - 4
+    rows = (out / "solves.csv").read_text().splitlines()
+    assert sum(reason in row for row in rows) == lap["solver_failures"]
+
+
+def test_results_in_use_are_never_overwritten(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["--controllers", "lqr", "--out", str(out), "-q"]
+    assert main(args) == 0
+    before = (out / "results.json").read_bytes()
+    assert main(args) == 2
+    assert "already holds a run's results" in capsys.readouterr().err
+    assert (out / "results.json").read_bytes() == before
+    assert main([*args, "--overwrite"]) == 0
+
+
+@pytest.mark.parametrize(("damage", "message"), [
+    (lambda p: p.write_text(p.read_text()[:200]), "not valid JSON"),
+    (lambda p: p.write_text(json.dumps({**json.loads(p.read_text()), "version": 9})),
+     "format version 9"),
+    (lambda p: p.write_text("[]"), "not a qpbench results file"),
+])
+def test_a_damaged_run_is_reported_not_overwritten(tmp_path, capsys, damage, message):
+    out = tmp_path / "run"
+    assert main(["--controllers", "lqr", "--out", str(out), "-q"]) == 0
+    damage(out / "results.json")
+    before = (out / "results.json").read_bytes()
+    assert main(["--resume", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert (out / "results.json").read_bytes() == before
+
+
+def test_resume_takes_no_other_options(tmp_path, capsys):
+    assert main(["--resume", str(tmp_path), "--laps", "3"]) == 2
+    assert "takes no other options" in capsys.readouterr().err
+
+
+def test_sigkill_then_resume_keeps_finished_cases_and_completes_the_rest(tmp_path):
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "qpbench.cli", "--solvers", "piqp,osqp,clarabel",
+               "--controllers", "lqr,mpc", "--track", "loop", "--no-replay", "-q",
+               "--out", str(out)]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                            text=True)
+    for line in proc.stdout:  # kill it once two cases are written
+        if line.startswith("mpc/piqp/"):
+            proc.send_signal(signal.SIGKILL)
+            break
+    proc.wait(timeout=60)
+    before = load_results(out)
+    done = {c["id"]: c for c in before["cases"]}
+    assert set(done) == {"lqr", "mpc/piqp/hot/default/safe"}
+    assert main(["--resume", str(out)]) == 0
+    after = {c["id"]: c for c in load_results(out)["cases"]}
+    assert set(after) == set(done) | {"mpc/osqp/hot/default/safe",
+                                      "mpc/clarabel/hot/default/safe"}
+    for name, case in done.items():
+        assert after[name] == case  # kept as they were, not recomputed
+    rows = (out / "solves.csv").read_text().splitlines()[1:]
+    assert sum(r.startswith("mpc/piqp/") for r in rows) == done[
+        "mpc/piqp/hot/default/safe"]["solves"]["count"]
+    assert all(after[c]["status"] == "ok" for c in after)
