@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 from dataclasses import replace
 from typing import Any
 
@@ -13,6 +12,7 @@ from qpbench import options as opt
 from qpbench.controllers.receding import SOLVE_FIELDS
 from qpbench.experiment import CONTROLLERS, Case, RunOptions, plan_cases, run_case
 from qpbench.isolation import run_isolated
+from qpbench.progress import OnLap, RunProgress
 from qpbench.replay import run_replay
 from qpbench.report import write_report
 from qpbench.results import ResultsWriter, metadata
@@ -21,8 +21,6 @@ from qpbench.solvers import MODES, PROFILES, backend_class
 from qpbench.trace import TraceRecorder
 from qpbench.track import Track, load_track
 from qpbench.world import CONSTRAINTS, World
-
-log = logging.getLogger("qpbench")
 
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
@@ -52,18 +50,21 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
                          budget_ms=args.budget_ms)
     replay_case = next((c for c in solver_cases if c.controller == "mpc"), None)
     replayed: TraceRecorder | None = None
-    with threadpool_limits(limits=1):  # BLAS and OpenMP: one thread while measuring
+    progress = RunProgress(args.quiet)
+    with threadpool_limits(limits=1), progress.running():  # BLAS, OpenMP: one thread
         for case in cases:
             if case.id in finished:
-                print(f"{case.id}: finished before, kept")
+                progress.say(f"{case.id}: finished before, kept")
                 continue
             record = args.record is not None or (args.replay and case == replay_case)
-            run = _run_one(args, world, case, replace(options, record=record))
+            laps = args.laps if case.controller == "lmpc" else 1
+            run = _run_one(args, world, case, replace(options, record=record),
+                           progress.case(case, laps))
             writer.add(run.entry, run.rows, run.traces)
-            print(_case_line(run.entry))
+            progress.say(_case_line(run.entry))
             if run.recorder is not None and args.record is not None:
                 run.recorder.save(args.record, _case_meta(run.entry))
-                print(f"recorded {len(run.recorder.updates)} QPs in {args.record}")
+                progress.say(f"recorded {len(run.recorder.updates)} QPs in {args.record}")
             if case == replay_case and run.recorder is not None and run.recorder.updates:
                 replayed = run.recorder
                 replayed.save(args.out / "mpc.trace.npz", _case_meta(run.entry))
@@ -91,8 +92,8 @@ def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
     return ResultsWriter(args.out, meta, SOLVE_FIELDS)
 
 
-def _run_one(args: argparse.Namespace, world: World, case: Case, options: RunOptions) -> Any:
-    on_lap = None if args.quiet else _progress
+def _run_one(args: argparse.Namespace, world: World, case: Case, options: RunOptions,
+             on_lap: OnLap | None) -> Any:
     if args.in_process:
         return run_case(world, case, options, on_lap=on_lap)
     return run_isolated(world, case, options, args.case_timeout, on_lap=on_lap)
@@ -101,11 +102,6 @@ def _run_one(args: argparse.Namespace, world: World, case: Case, options: RunOpt
 def _case_meta(entry: dict[str, Any]) -> dict[str, Any]:
     keys = ("id", "controller", "solver", "mode", "profile", "track", "constraints")
     return {k: entry[k] for k in keys} | {"laps": len(entry["laps"])}
-
-
-def _progress(case: Any, lap: Any, number: int) -> None:
-    log.info("%s lap %d: %.2f s, %.3f m outside", case.id, number, lap.lap_time_s,
-             lap.max_excursion_m)
 
 
 def _case_line(entry: dict[str, Any]) -> str:

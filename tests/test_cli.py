@@ -116,3 +116,23 @@ def test_list_shows_installed_backends(capsys):
     for name in missing:
         assert "not installed" in lines[name]
         assert "pip install" in lines[name] or "not on PyPI" in lines[name]
+
+
+def test_progress_bars_on_a_terminal_and_log_lines_elsewhere(capsys, caplog):
+    from types import SimpleNamespace
+
+    from qpbench.progress import RunProgress
+
+    case = SimpleNamespace(id="lmpc/x")
+    lap = SimpleNamespace(lap_time_s=40.0, max_excursion_m=0.0)
+    plain = RunProgress(quiet=False, terminal=False)
+    caplog.set_level("INFO", logger="qpbench")
+    with plain.running():
+        plain.case(case, 3)(case, lap, 1)
+        plain.say("done")
+    assert "lmpc/x lap 1: 40.00 s" in caplog.text and capsys.readouterr().out == "done\n"
+    bars = RunProgress(quiet=False, terminal=True)
+    with bars.running():
+        bars.case(case, 3)(case, lap, 2)
+        assert bars._bar is not None and bars._bar.tasks[0].completed == 2
+    assert RunProgress(quiet=True).case(case, 3) is None
