@@ -10,6 +10,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from qpbench import __version__
 from qpbench import options as opt
@@ -22,14 +23,26 @@ from qpbench.results import load_results
 from qpbench.runner import run_command
 from qpbench.sim import LapLimits
 from qpbench.solvers import MODES, PROFILES
+from qpbench.world import HORIZON, SAFE_SET_POINTS
 
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track")
 log = logging.getLogger("qpbench")
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``qpbench: error: MESSAGE`` and exit with 2 (no usage block)."""
+        self.exit(2, f"qpbench: error: {message} (see 'qpbench {self._sub()} --help')\n")
+
+    def _sub(self) -> str:
+        return self.prog.split(maxsplit=1)[1] if " " in self.prog else ""
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
-    parser = argparse.ArgumentParser(prog="qpbench", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="qpbench", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"qpbench {__version__}")
     sub = parser.add_subparsers(dest="command")
     run = sub.add_parser("run", help="run the paper's experiment (the default subcommand)")
@@ -40,6 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="lqr, mpc, lmpc (default all three)")
     run.add_argument("--track", default="paper", help="a bundled track name or a TOML file")
     run.add_argument("--laps", type=opt.positive_int, default=LAPS, help="LMPC laps (default 30)")
+    run.add_argument("--horizon", type=opt.positive_int, default=HORIZON, metavar="N",
+                     help=f"MPC and LMPC horizon (default {HORIZON})")
+    run.add_argument("--safe-set-points", type=opt.positive_int, default=SAFE_SET_POINTS,
+                     metavar="K", help=f"LMPC's K_SS (default {SAFE_SET_POINTS})")
     run.add_argument("--modes", default="hot", help=f"of {', '.join(MODES)} (default hot)")
     run.add_argument("--profiles", default="default", help=f"of {', '.join(PROFILES)}")
     run.add_argument("--constraints", default="safe",

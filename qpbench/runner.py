@@ -36,7 +36,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
     for name, values in settings.items():
         backend_class(name).check_settings(values)
-    world = World(track)
+    world = World(track, args.horizon, args.safe_set_points)
     cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
                        track.name)
     solver_cases = [c for c in cases if c.solver is not None]
