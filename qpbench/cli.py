@@ -23,9 +23,10 @@ from qpbench.results import load_results
 from qpbench.runner import run_command
 from qpbench.sim import LapLimits
 from qpbench.solvers import MODES, PROFILES
+from qpbench.sweep import sweep_command
 from qpbench.world import HORIZON, SAFE_SET_POINTS
 
-SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track")
+SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track", "sweep")
 log = logging.getLogger("qpbench")
 
 
@@ -100,6 +101,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output directory (default ./qpbench-replay)")
     rpt = sub.add_parser("report", help="render report.md and its figures from a run's files")
     rpt.add_argument("dir", type=Path, help="the run's output directory")
+    swp = sub.add_parser("sweep", help="run a grid of parameters from a TOML sweep file")
+    swp.add_argument("file", type=Path, help="the sweep file")
+    swp.add_argument("--jobs", type=opt.positive_int, default=2,
+                     help="local worker processes (default 2)")
+    swp.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="a Dask distributed scheduler, tcp://HOST:PORT, instead of local jobs")
+    swp.add_argument("--set", action="append", default=[], metavar="SOLVER.KEY=VALUE",
+                     help="a solver setting, repeatable")
+    swp.add_argument("--out", type=Path, default=Path("qpbench-sweep"),
+                     help="output directory (default ./qpbench-sweep)")
+    swp.add_argument("--overwrite", action="store_true", help="replace results in --out")
     trk = sub.add_parser("track", help="validate a track file and draw it (PNG)")
     trk.add_argument("file", help="a TOML track file or a bundled track name")
     trk.add_argument("--out", type=Path, default=None,
@@ -149,6 +161,9 @@ def main(argv: list[str] | None = None) -> int:
             args = _resumed(parser, argv, args.resume)
         if args.command in COMMANDS:
             return COMMANDS[args.command](args)
+        if args.command == "sweep":
+            return sweep_command(args.file, args.out, argv, args.jobs, args.scheduler,
+                                 opt.settings(args.set), args.overwrite)
         if args.command == "replay":
             return run_replay(args.trace, args.out, argv, opt.solvers(args.solvers),
                               opt.choices(args.modes, MODES, "modes"),

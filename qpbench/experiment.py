@@ -245,11 +245,12 @@ def _collect(
         traces[f"{case.id}/lap{number}/speed"] = lap.log.speed[: lap.steps]
         traces[f"{case.id}/lap{number}/position"] = lap.log.x[:n][:, [0, 4, 8]]
     entry = {**asdict(case), "id": case.id, "status": status, "error": error, "laps": entries,
-             "solves": _solve_summary(rows, budget_ms)}
+             "solves": solve_summary(rows, budget_ms)}
     return CaseRun(entry, rows, traces)
 
 
-def _solve_summary(rows: list[tuple], budget_ms: float | None) -> dict[str, Any]:
+def solve_summary(rows: list[tuple], budget_ms: float | None = None) -> dict[str, Any]:
+    """The statistics of a case's solve rows (results' ``solves``)."""
     offset = 7  # the case columns and the lap number come first
     col = {name: offset + i for i, name in enumerate(SOLVE_FIELDS)}
 

@@ -137,3 +137,26 @@ def performance_profile(tau: list[float], shares: dict[str, list[float]], path: 
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     return _save(fig, path)
+
+
+def sweep_plot(param: str, series: dict[str, list[tuple[float, float, float]]],
+               path: Path) -> Path:
+    """Median backend call and last lap time against a swept parameter, one line per series.
+
+    ``series`` maps a label to ``(value, median call ms, last lap s)`` points.
+    """
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    for label, points in series.items():
+        points = sorted(points)
+        x = [p[0] for p in points]
+        top.plot(x, [p[1] for p in points], marker="o", lw=1.2, label=label)
+        bottom.plot(x, [p[2] for p in points], marker="o", lw=1.2, label=label)
+    top.set_ylabel("median call (ms)")
+    top.set_yscale("log")
+    bottom.set_ylabel("last lap (s)")
+    bottom.set_xlabel(param)
+    top.set_title(f"Solve time and lap time against {param}")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3, which="both")
+    top.legend(fontsize=7)
+    return _save(fig, path)

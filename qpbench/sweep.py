@@ -1,0 +1,233 @@
+"""Sweeps: grids of parameters, run on a local process pool or a Dask cluster.
+
+A sweep file (TOML) names the grid:
+
+.. code-block:: toml
+
+    [sweep]
+    controllers = ["mpc"]          # any of lqr, mpc, lmpc
+    [grid]
+    solvers = ["osqp", "piqp"]
+    modes = ["hot"]
+    profiles = ["default"]
+    constraints = ["safe"]
+    horizon = [10, 20, 30]         # N
+    safe_set_points = [60]         # K_SS
+    tracks = ["paper"]             # bundled names or TOML files
+    laps = [3]                     # LMPC laps
+
+Every combination is one point: one case flown in its own world (track, N, K_SS). Points
+run on ``--jobs`` local worker processes (default) or on a Dask distributed cluster
+(``--scheduler tcp://HOST:PORT``); results land in the usual results files, each case with
+its ``params``, and the run's metadata says how many points ran side by side, since
+timings measured under parallel load are not those of a quiet machine.
+"""
+
+from __future__ import annotations
+
+import itertools
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from qpbench.errors import ConfigError, QPBenchError
+from qpbench.experiment import CONTROLLERS, Case, CaseRun, RunOptions, run_case, solve_summary
+from qpbench.solvers import MODES, PROFILES, resolve
+from qpbench.track import load_track
+from qpbench.world import CONSTRAINTS, World
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+GRID_KEYS = {"solvers": str, "modes": str, "profiles": str, "constraints": str,
+             "horizon": int, "safe_set_points": int, "tracks": str, "laps": int}
+DEFAULTS = {"modes": ["hot"], "profiles": ["default"], "constraints": ["safe"],
+            "horizon": [30], "safe_set_points": [60], "tracks": ["paper"], "laps": [30]}
+SWEPT_NUMBERS = ("horizon", "safe_set_points", "laps")
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point of a sweep: a case and the world it flies in."""
+
+    case: Case
+    track: str
+    horizon: int
+    safe_set_points: int
+    laps: int
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The swept parameters of this point."""
+        return {"track": self.track, "horizon": self.horizon,
+                "safe_set_points": self.safe_set_points, "laps": self.laps}
+
+    @property
+    def id(self) -> str:
+        """The case id with its parameters."""
+        return (f"{self.case.id}/N={self.horizon}/K={self.safe_set_points}/"
+                f"laps={self.laps}/{self.track}")
+
+
+def load_sweep(path: Path) -> list[Point]:
+    """Read and check a sweep file; every combination of its grid, in order."""
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"no such sweep file: '{path}'") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read sweep file '{path}': {exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"sweep '{path}': not valid TOML: {exc}") from exc
+    unknown = set(data) - {"sweep", "grid"}
+    if unknown or "grid" not in data:
+        raise ConfigError(f"sweep '{path}': needs a [grid] table and at most a [sweep] table"
+                          + (f", not {sorted(unknown)}" if unknown else ""))
+    grid = _grid(data["grid"], f"sweep '{path}'")
+    controllers = data.get("sweep", {}).get("controllers", ["mpc"])
+    if not isinstance(controllers, list) or not controllers or \
+            any(c not in CONTROLLERS for c in controllers):
+        raise ConfigError(f"sweep '{path}': controllers must be a list of {CONTROLLERS}")
+    return _points(controllers, grid)
+
+
+def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where}: [grid] must be a table")
+    unknown = set(raw) - set(GRID_KEYS)
+    if unknown:
+        raise ConfigError(f"{where}: unknown grid key(s) {sorted(unknown)} "
+                          f"(known: {', '.join(GRID_KEYS)})")
+    if "solvers" not in raw:
+        raise ConfigError(f"{where}: the grid needs 'solvers'")
+    grid = {**DEFAULTS, **raw}
+    for key, kind in GRID_KEYS.items():
+        values = grid[key]
+        if not isinstance(values, list) or not values or \
+                any(type(v) is not kind for v in values):
+            raise ConfigError(f"{where}: grid '{key}' must be a non-empty list of "
+                              f"{kind.__name__}s, got {values!r}")
+        if kind is int and any(v < 1 for v in values):
+            raise ConfigError(f"{where}: grid '{key}' values must be at least 1, got {values}")
+    for key, allowed in (("modes", MODES), ("profiles", PROFILES),
+                         ("constraints", CONSTRAINTS)):
+        bad = [v for v in grid[key] if v not in allowed]
+        if bad:
+            raise ConfigError(f"{where}: unknown {key[:-1]} {bad[0]!r} "
+                              f"(choose from {', '.join(allowed)})")
+    grid["solvers"] = [resolve(s) for s in grid["solvers"]]
+    for track in grid["tracks"]:
+        load_track(track)  # a bad track is an error now, not in a worker
+    return grid
+
+
+def _points(controllers: list[str], grid: dict[str, list[Any]]) -> list[Point]:
+    points = []
+    for controller, track, n, k, laps in itertools.product(
+            controllers, grid["tracks"], grid["horizon"], grid["safe_set_points"],
+            grid["laps"]):
+        if controller == "lqr":
+            points.append(Point(Case("lqr", None, None, None, track, None), track, n, k, 1))
+            continue
+        for form, solver, mode, profile in itertools.product(
+                grid["constraints"], grid["solvers"], grid["modes"], grid["profiles"]):
+            case = Case(controller, solver, mode, profile, track, form)
+            points.append(Point(case, track, n, k, laps if controller == "lmpc" else 1))
+    return list(dict.fromkeys(points))
+
+
+@lru_cache(maxsize=8)
+def _world(track: str, horizon: int, safe_set_points: int) -> World:
+    """One world per (track, N, K_SS) in each worker process."""
+    return World(load_track(track), horizon, safe_set_points)
+
+
+def run_point(point: Point, settings: dict[str, dict[str, Any]]) -> CaseRun:
+    """Fly one point (in a worker); its results entry carries the point's parameters."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        world = _world(point.track, point.horizon, point.safe_set_points)
+        run = run_case(world, point.case, RunOptions(laps=point.laps, settings=settings))
+    run.entry["id"], run.entry["params"] = point.id, point.params
+    run.rows = [(point.id, *row[1:]) for row in run.rows]
+    run.traces = {k.replace(point.case.id, point.id, 1): v for k, v in run.traces.items()}
+    return run
+
+
+def execute(points: list[Point], settings: dict[str, dict[str, Any]], jobs: int,
+            scheduler: str | None, on_done: Any) -> None:
+    """Run every point, handing each finished :class:`CaseRun` to ``on_done``."""
+    if scheduler is not None:
+        _on_dask(points, settings, scheduler, on_done)
+        return
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(run_point, p, settings): p for p in points}
+        for future in as_completed(futures):
+            on_done(futures[future], _result(future, futures[future]))
+
+
+def _on_dask(points: list[Point], settings: dict[str, dict[str, Any]], scheduler: str,
+             on_done: Any) -> None:
+    try:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+    except ImportError as exc:
+        raise ConfigError("--scheduler needs Dask: pip install 'qpbench[dask]'") from exc
+    try:
+        client = Client(scheduler, timeout=10)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise QPBenchError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
+    with client:
+        futures = {client.submit(run_point, p, settings, pure=False): p for p in points}
+        for future in dask_completed(list(futures)):
+            on_done(futures[future], _result(future, futures[future]))
+
+
+def _result(future: Any, point: Point) -> CaseRun:
+    """A finished point, or its crash as a result."""
+    try:
+        return future.result()  # type: ignore[no-any-return]
+    except Exception as exc:  # a dead worker or a broken pool: this point crashed
+        entry: dict[str, Any] = {"controller": point.case.controller, "solver": point.case.solver,
+                 "mode": point.case.mode, "profile": point.case.profile,
+                 "track": point.track, "constraints": point.case.constraints, "id": point.id,
+                 "status": "crashed", "error": f"{type(exc).__name__}: {exc}", "laps": [],
+                 "solves": solve_summary([]), "params": point.params}
+        return CaseRun(entry, [], {})
+
+
+def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: str | None,
+                  settings: dict[str, dict[str, Any]], overwrite: bool) -> int:
+    """``qpbench sweep FILE``: run the grid, write results as points finish, then the report."""
+    from qpbench.controllers.receding import SOLVE_FIELDS
+    from qpbench.report import write_report
+    from qpbench.results import ResultsWriter, metadata
+    from qpbench.solvers import backend_class
+
+    points = load_sweep(path)
+    solvers = sorted({p.case.solver for p in points if p.case.solver})
+    versions = {name: backend_class(name).version() for name in solvers}
+    if (out / "results.json").exists() and not overwrite:
+        raise ConfigError(f"'{out}' already holds a run's results: --overwrite replaces it")
+    where = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local worker(s)"
+    meta = {**metadata(["qpbench", *argv], versions), "threads": 1,
+            "track": load_track(points[0].track).as_data(),
+            "sweep": {"file": str(path), "points": len(points), "ran_on": where,
+                      "parallel_load": scheduler is not None or jobs > 1}}
+    writer = ResultsWriter(out, meta, SOLVE_FIELDS)
+
+    def done(point: Point, run: CaseRun) -> None:
+        writer.add(run.entry, run.rows, run.traces)
+        print(f"{point.id}: {run.entry['status']}"
+              + (f" ({run.entry['error']})" if run.entry["error"] else ""))
+
+    print(f"{len(points)} points on {where}")
+    execute(points, settings, jobs, scheduler, done)
+    print(f"wrote {writer.results_path}; report: {write_report(out)}")
+    return 0

@@ -1,0 +1,93 @@
+"""Sweeps: the grid file, a local pool, and a Dask LocalCluster with two workers."""
+
+import pytest
+
+from qpbench.cli import main
+from qpbench.errors import QPBenchError
+from qpbench.results import load_results
+from qpbench.sweep import load_sweep
+
+GRID = """
+[sweep]
+controllers = ["mpc"]
+[grid]
+solvers = ["piqp", "osqp"]
+horizon = [10, 20]
+tracks = ["loop"]
+"""
+
+
+def sweep_file(tmp_path, text=GRID):
+    path = tmp_path / "sweep.toml"
+    path.write_text(text)
+    return path
+
+
+def test_the_grid_is_every_combination(tmp_path):
+    points = load_sweep(sweep_file(tmp_path))
+    assert [(p.case.solver, p.horizon) for p in points] == [
+        ("piqp", 10), ("osqp", 10), ("piqp", 20), ("osqp", 20)]
+    assert {p.case.mode for p in points} == {"hot"} and {p.laps for p in points} == {1}
+    assert points[0].id == "mpc/piqp/hot/default/safe/N=10/K=60/laps=1/loop"
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("[grid]\nsolvers = ['piqp']\nhorizon = [0]\n", "at least 1"),
+    ("[grid]\nsolvers = ['piqp']\nhorizon = ['ten']\n", "list of ints"),
+    ("[grid]\nsolvers = ['nope']\n", "unknown solver 'nope'"),
+    ("[grid]\nsolvers = ['piqp']\nmodes = ['lukewarm']\n", "unknown mode 'lukewarm'"),
+    ("[grid]\nsolvers = ['piqp']\ncolour = [1]\n", "unknown grid key(s) ['colour']"),
+    ("[grid]\nhorizon = [10]\n", "needs 'solvers'"),
+    ("[grid]\nsolvers = ['piqp']\ntracks = ['no/such.toml']\n", "no such file"),
+    ("[sweep]\ncontrollers = ['pid']\n[grid]\nsolvers = ['piqp']\n", "controllers"),
+    ("solvers = 1\n", "needs a [grid] table"),
+    ("[grid\n", "not valid TOML"),
+])
+def test_bad_sweep_files(tmp_path, capsys, text, message):
+    path = sweep_file(tmp_path, text)
+    with pytest.raises(QPBenchError) as err:
+        load_sweep(path)
+    assert message in str(err.value)
+    assert main(["sweep", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert message in capsys.readouterr().err
+
+
+def check(out):
+    doc = load_results(out)
+    cases = {c["id"]: c for c in doc["cases"]}
+    assert len(cases) == 4 and all(c["status"] == "ok" for c in cases.values())
+    assert {c["params"]["horizon"] for c in cases.values()} == {10, 20}
+    assert doc["meta"]["sweep"]["parallel_load"] is True
+    text = (out / "report.md").read_text()
+    assert "## Sweep" in text and "Measured under parallel load" in text
+    assert (out / "figures" / "sweep_horizon.png").exists()
+    rows = (out / "solves.csv").read_text().splitlines()[1:]
+    assert {r.split(",")[0] for r in rows} == set(cases)
+    return cases
+
+
+def test_a_sweep_on_a_local_pool(tmp_path):
+    assert main(["sweep", str(sweep_file(tmp_path)), "--jobs", "2", "--out",
+                 str(tmp_path / "out")]) == 0
+    check(tmp_path / "out")
+
+
+def test_a_sweep_on_a_dask_local_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        assert main(["sweep", str(sweep_file(tmp_path)), "--scheduler",
+                     cluster.scheduler_address, "--out", str(tmp_path / "out")]) == 0
+    cases = check(tmp_path / "out")
+    local = tmp_path / "local"
+    assert main(["sweep", str(sweep_file(tmp_path)), "--jobs", "1", "--out", str(local)]) == 0
+    for name, case in {c["id"]: c for c in load_results(local)["cases"]}.items():
+        assert [lap["lap_time_s"] for lap in case["laps"]] == \
+            [lap["lap_time_s"] for lap in cases[name]["laps"]]  # same figures either way
+
+
+def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    assert main(["sweep", str(sweep_file(tmp_path)), "--scheduler", "tcp://127.0.0.1:9",
+                 "--out", str(tmp_path / "out")]) == 2
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
