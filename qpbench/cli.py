@@ -80,6 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--case-timeout", type=opt.positive_float, default=CASE_TIMEOUT_S,
                      metavar="S", help="wall-clock limit of one case, in its worker process "
                                        f"(default {CASE_TIMEOUT_S:g})")
+    run.add_argument("--jobs", type=opt.positive_int, default=1,
+                     help="cases run side by side in worker processes (default 1: timings "
+                          "from a loaded machine are marked as such)")
     run.add_argument("--in-process", action="store_true",
                      help="run the cases in this process (no isolation, no time limit)")
     run.add_argument("--resume", type=Path, default=None, metavar="DIR",

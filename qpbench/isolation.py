@@ -13,6 +13,7 @@ never changes what a case computes.
 from __future__ import annotations
 
 import multiprocessing as mp
+import multiprocessing.connection
 import signal
 import time
 from collections.abc import Callable
@@ -33,6 +34,7 @@ def _context() -> Any:
 
 
 def _worker(conn: Connection, world: World, case: Case, options: RunOptions) -> None:
+    """The worker's side: fly the case, sending each lap and then how it ended."""
     def on_lap(lap: Lap, number: int) -> None:
         conn.send(("lap", lap))
 
@@ -41,48 +43,81 @@ def _worker(conn: Connection, world: World, case: Case, options: RunOptions) -> 
     conn.close()
 
 
+class CaseWorker:
+    """One case in its worker process; :meth:`pump` collects what it sends."""
+
+    def __init__(self, world: World, case: Case, options: RunOptions, timeout_s: float,
+                 on_lap: Callable[[Case, LapResult, int], None] | None = None) -> None:
+        ctx = _context()
+        self.receiver, sender = ctx.Pipe(duplex=False)
+        self.process = ctx.Process(target=_worker, args=(sender, world, case, options),
+                                   daemon=True)
+        self.process.start()
+        sender.close()
+        self.case, self.options, self.on_lap = case, options, on_lap
+        self.timeout_s = timeout_s
+        self.deadline = time.monotonic() + timeout_s
+        self.laps: list[Lap] = []
+
+    def pump(self, wait_s: float = 0.0) -> CaseRun | None:
+        """Read what the worker sent (waiting up to ``wait_s``); the run once it ended."""
+        outcome = self._outcome(wait_s)
+        if outcome is None:
+            return None
+        self.receiver.close()
+        return collect(self.case, outcome, self.options)
+
+    def _outcome(self, wait_s: float) -> CaseOutcome | None:
+        while True:
+            remaining = self.deadline - time.monotonic()
+            if remaining <= 0:
+                _stop(self.process)
+                return CaseOutcome(self.laps, "timeout", f"no end within {self.timeout_s:g} s: "
+                                   f"the worker was killed after {len(self.laps)} lap(s)")
+            try:
+                if not self.receiver.poll(max(0.0, min(wait_s, remaining))):
+                    return None
+                message = self.receiver.recv()
+            except (EOFError, OSError):
+                return _died(self.process, self.laps)
+            if message[0] == "done":
+                _, status, error, recorder = message
+                self.process.join(timeout=10)
+                return CaseOutcome(self.laps, status, error, recorder)
+            self.laps.append(message[1])
+            if self.on_lap is not None:
+                self.on_lap(self.case, message[1][0], len(self.laps))
+            wait_s = 0.0
+
+
 def run_isolated(
     world: World, case: Case, options: RunOptions, timeout_s: float = CASE_TIMEOUT_S,
     on_lap: Callable[[Case, LapResult, int], None] | None = None,
 ) -> CaseRun:
     """Run ``case`` in a worker process; it ends within ``timeout_s`` seconds, whatever happens."""
-    ctx = _context()
-    receiver, sender = ctx.Pipe(duplex=False)
-    worker = ctx.Process(target=_worker, args=(sender, world, case, options), daemon=True)
-    worker.start()
-    sender.close()
-    outcome = _listen(receiver, worker, case, timeout_s, on_lap)
-    receiver.close()
-    return collect(case, outcome, options)
+    worker = CaseWorker(world, case, options, timeout_s, on_lap)
+    while (run := worker.pump(wait_s=1.0)) is None:
+        pass
+    return run
 
 
-def _listen(
-    receiver: Connection, worker: Any, case: Case, timeout_s: float,
-    on_lap: Callable[[Case, LapResult, int], None] | None,
-) -> CaseOutcome:
-    laps: list[Lap] = []
-    deadline = time.monotonic() + timeout_s
-    while True:
-        remaining = deadline - time.monotonic()
-        if remaining <= 0:
-            _stop(worker)
-            return CaseOutcome(laps, "timeout", f"no end within {timeout_s:g} s: the worker "
-                               f"was killed after {len(laps)} lap(s)")
-        try:
-            ready = receiver.poll(min(remaining, 1.0))
-            message = receiver.recv() if ready else None
-        except (EOFError, OSError):
-            return _died(worker, laps)
-        if message is None:
-            continue
-        if message[0] == "lap":
-            laps.append(message[1])
-            if on_lap is not None:
-                on_lap(case, message[1][0], len(laps))
-            continue
-        _, status, error, recorder = message
-        worker.join(timeout=10)
-        return CaseOutcome(laps, status, error, recorder)
+def run_parallel(
+    world: World, jobs: list[tuple[Case, RunOptions, Any]], workers: int, timeout_s: float,
+    on_done: Callable[[Case, CaseRun], None],
+) -> None:
+    """Run cases ``(case, options, on_lap)`` on up to ``workers`` worker processes at once."""
+    waiting = list(jobs)
+    running: list[CaseWorker] = []
+    while waiting or running:
+        while waiting and len(running) < workers:
+            case, options, on_lap = waiting.pop(0)
+            running.append(CaseWorker(world, case, options, timeout_s, on_lap))
+        mp.connection.wait([w.receiver for w in running], timeout=1.0)
+        for worker in list(running):
+            run = worker.pump()
+            if run is not None:
+                running.remove(worker)
+                on_done(worker.case, run)
 
 
 def _died(worker: Any, laps: list[Lap]) -> CaseOutcome:

@@ -134,7 +134,9 @@ def _header(meta: dict[str, Any]) -> list[str]:
         f"- qpbench {meta['qpbench_version']}, Python {meta['python']}, "
         f"NumPy {meta['numpy']}; solvers: {versions or 'none'}",
         f"- started {meta['start_time']}", "",
-    ]
+    ] + ([f"**Measured under parallel load**: {meta['jobs']} cases ran side by side, so "
+          "their times are not those of a quiet machine.", ""]
+         if meta.get("parallel_load") else [])
 
 
 def _fmt(value: Any, spec: str = ".2f") -> str:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 from threadpoolctl import threadpool_limits
@@ -11,7 +11,7 @@ from threadpoolctl import threadpool_limits
 from qpbench import options as opt
 from qpbench.controllers.receding import SOLVE_FIELDS
 from qpbench.experiment import CONTROLLERS, Case, RunOptions, plan_cases, run_case
-from qpbench.isolation import run_isolated
+from qpbench.isolation import run_isolated, run_parallel
 from qpbench.progress import OnLap, RunProgress
 from qpbench.replay import run_replay
 from qpbench.report import write_report
@@ -23,8 +23,21 @@ from qpbench.track import Track, load_track
 from qpbench.world import CONSTRAINTS, World
 
 
-def run_command(args: argparse.Namespace, argv: list[str]) -> int:
-    """Run the experiment the options describe; 0 when it ran to its end."""
+@dataclass(frozen=True)
+class Plan:
+    """What the options ask for, checked before anything runs."""
+
+    cases: list[Case]
+    solvers: list[str]
+    modes: list[str]
+    profiles: list[str]
+    settings: dict[str, dict[str, Any]]
+    versions: dict[str, str]
+    track: Track
+
+
+def plan(args: argparse.Namespace) -> Plan:
+    """Check every option; the cases to run."""
     controllers = opt.choices(args.controllers, CONTROLLERS, "controllers")
     solvers = opt.solvers(args.solvers)
     modes = opt.choices(args.modes, MODES, "modes")
@@ -36,44 +49,58 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
     for name, values in settings.items():
         backend_class(name).check_settings(values)
-    world = World(track, args.horizon, args.safe_set_points)
     cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
                        track.name)
     solver_cases = [c for c in cases if c.solver is not None]
     if args.record is not None and len(solver_cases) != 1:
         raise opt.UsageError(f"--record needs exactly one MPC or LMPC case, the options make "
-                         f"{len(solver_cases)}")
-    writer = _writer(args, argv, versions, track)
+                             f"{len(solver_cases)}")
+    return Plan(cases, solvers, modes, profiles, settings, versions, track)
+
+
+def run_command(args: argparse.Namespace, argv: list[str]) -> int:
+    """Run the experiment the options describe; 0 when it ran to its end."""
+    p = plan(args)
+    world = World(p.track, args.horizon, args.safe_set_points)
+    writer = _writer(args, argv, p.versions, p.track)
     finished = writer.finished
-    options = RunOptions(laps=args.laps, settings=settings,
+    options = RunOptions(laps=args.laps, settings=p.settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
                          budget_ms=args.budget_ms)
-    replay_case = next((c for c in solver_cases if c.controller == "mpc"), None)
-    replayed: TraceRecorder | None = None
+    replay_case = next((c for c in p.cases if c.controller == "mpc"), None)
     progress = RunProgress(args.quiet)
+    todo = []
+    for case in p.cases:
+        if case.id in finished:
+            print(f"{case.id}: finished before, kept")
+            continue
+        record = args.record is not None or (args.replay and case == replay_case)
+        todo.append((case, replace(options, record=record)))
+    replayed: list[TraceRecorder] = []
+
+    def done(case: Case, run: Any) -> None:
+        writer.add(run.entry, run.rows, run.traces)
+        progress.say(_case_line(run.entry))
+        if run.recorder is not None and args.record is not None:
+            run.recorder.save(args.record, _case_meta(run.entry))
+            progress.say(f"recorded {len(run.recorder.updates)} QPs in {args.record}")
+        if case == replay_case and run.recorder is not None and run.recorder.updates:
+            run.recorder.save(args.out / "mpc.trace.npz", _case_meta(run.entry))
+            replayed.append(run.recorder)
+
     with threadpool_limits(limits=1), progress.running():  # BLAS, OpenMP: one thread
-        for case in cases:
-            if case.id in finished:
-                progress.say(f"{case.id}: finished before, kept")
-                continue
-            record = args.record is not None or (args.replay and case == replay_case)
-            laps = args.laps if case.controller == "lmpc" else 1
-            run = _run_one(args, world, case, replace(options, record=record),
-                           progress.case(case, laps))
-            writer.add(run.entry, run.rows, run.traces)
-            progress.say(_case_line(run.entry))
-            if run.recorder is not None and args.record is not None:
-                run.recorder.save(args.record, _case_meta(run.entry))
-                progress.say(f"recorded {len(run.recorder.updates)} QPs in {args.record}")
-            if case == replay_case and run.recorder is not None and run.recorder.updates:
-                replayed = run.recorder
-                replayed.save(args.out / "mpc.trace.npz", _case_meta(run.entry))
+        if args.jobs > 1 and not args.in_process:
+            jobs = [(case, o, progress.case(case, _laps(args, case))) for case, o in todo]
+            run_parallel(world, jobs, args.jobs, args.case_timeout, done)
+        else:
+            for case, o in todo:
+                done(case, _run_one(args, world, case, o, progress.case(case, _laps(args, case))))
     print(f"wrote {writer.results_path}, {args.out / 'solves.csv'} and {args.out / 'laps.npz'}")
-    if replayed is not None and args.replay:
-        print(f"replaying the {len(replayed.updates)} QPs of {replay_case.id} "  # type: ignore[union-attr]
+    if replayed and args.replay:
+        print(f"replaying the {len(replayed[0].updates)} QPs of {replay_case.id} "  # type: ignore[union-attr]
               "with every backend of the run")
-        run_replay(args.out / "mpc.trace.npz", args.out, argv, solvers, modes, profiles,
-                   settings, repeats=1)
+        run_replay(args.out / "mpc.trace.npz", args.out, argv, p.solvers, p.modes, p.profiles,
+                   p.settings, repeats=1)
     print(f"report: {write_report(args.out)}")
     return 0
 
@@ -88,7 +115,8 @@ def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
     if (args.out / "results.json").exists() and not args.overwrite:
         raise opt.UsageError(f"'{args.out}' already holds a run's results: --resume "
                              f"{args.out} finishes it, --overwrite replaces it")
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track.as_data()}
+    meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track.as_data(),
+            "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process}
     return ResultsWriter(args.out, meta, SOLVE_FIELDS)
 
 
@@ -97,6 +125,10 @@ def _run_one(args: argparse.Namespace, world: World, case: Case, options: RunOpt
     if args.in_process:
         return run_case(world, case, options, on_lap=on_lap)
     return run_isolated(world, case, options, args.case_timeout, on_lap=on_lap)
+
+
+def _laps(args: argparse.Namespace, case: Case) -> int:
+    return int(args.laps) if case.controller == "lmpc" else 1
 
 
 def _case_meta(entry: dict[str, Any]) -> dict[str, Any]:

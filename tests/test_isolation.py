@@ -157,3 +157,16 @@ def test_sigkill_then_resume_keeps_finished_cases_and_completes_the_rest(tmp_pat
     assert sum(r.startswith("mpc/piqp/") for r in rows) == done[
         "mpc/piqp/hot/default/safe"]["solves"]["count"]
     assert all(after[c]["status"] == "ok" for c in after)
+
+
+def test_cases_side_by_side_with_jobs(tmp_path):
+    out = tmp_path / "run"
+    assert main(["--solvers", "piqp,t-abort,osqp", *MPC_LOOP, "--jobs", "2", "--out",
+                 str(out)]) == 0
+    doc = load_results(out)
+    cases = {c["solver"]: c for c in doc["cases"]}
+    assert set(cases) == {"piqp", "t-abort", "osqp"}
+    assert cases["t-abort"]["status"] == "crashed"
+    assert cases["piqp"]["status"] == cases["osqp"]["status"] == "ok"
+    assert doc["meta"]["parallel_load"] is True and doc["meta"]["jobs"] == 2
+    assert "Measured under parallel load" in (out / "report.md").read_text()
