@@ -85,6 +85,10 @@ def _group(controller: str, form: str, group: list[dict[str, Any]],
         lines += ["No case is eligible."]
     else:
         lines += _picks(eligible, accuracy)
+        worst = max(max(lap["max_track_violation_m"] for lap in c["laps"]) for c in eligible)
+        if worst > 0.1:
+            lines += [f"- These laps leave the tube by up to {worst:.2f} m: their lap times "
+                      "are bought with excursions (see the `safe` form)."]
     if excluded:
         lines += ["", f"Not eligible: {'; '.join(excluded)}."]
     return lines + [""]
