@@ -16,7 +16,7 @@ from pathlib import Path
 
 from qpbench.solvers import available
 
-NATIVE = ["osqp", "piqp", "clarabel", "proxsuite"]
+NATIVE = ["osqp", "piqp", "clarabel"]  # proxsuite: minutes per LMPC lap in cold mode
 GENERIC = ["qpsolvers:osqp", "qpsolvers:piqp", "qpsolvers:clarabel", "scs", "qpalm"]
 
 
