@@ -166,12 +166,12 @@ def main(argv: list[str] | None = None) -> int:
             return COMMANDS[args.command](args)
         if args.command == "sweep":
             return sweep_command(args.file, args.out, argv, args.jobs, args.scheduler,
-                                 opt.settings(args.set), args.overwrite)
+                                 opt.settings(args.set), args.overwrite, print)
         if args.command == "replay":
             return run_replay(args.trace, args.out, argv, opt.solvers(args.solvers),
                               opt.choices(args.modes, MODES, "modes"),
                               opt.choices(args.profiles, PROFILES, "profiles"),
-                              opt.settings(args.set), args.repeats)
+                              opt.settings(args.set), args.repeats, print)
         return run_command(args, argv)
     except QPBenchError as exc:
         print(f"qpbench: error: {exc}", file=sys.stderr)

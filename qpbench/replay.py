@@ -21,6 +21,7 @@ import io
 import itertools
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -175,8 +176,9 @@ def performance_profile(
 def run_replay(
     trace_path: Path, out: Path, argv: list[str], solvers: list[str], modes: list[str],
     profiles: list[str], settings: dict[str, dict[str, Any]], repeats: int,
+    say: Callable[[str], None],
 ) -> int:
-    """``qpbench replay``: every combination, written as each one finishes."""
+    """``qpbench replay``: every combination, written as each one finishes; ``say`` reports."""
     trace = load_trace(trace_path)
     versions = {name: backend_class(name).version() for name in solvers}
     for name, values in settings.items():
@@ -201,15 +203,15 @@ def run_replay(
             except Unsupported as exc:
                 entries.append({"id": key, "status": "unsupported", "error": str(exc)})
                 _write(out, meta, entries, rows, call_times)
-                print(f"{key}: unsupported ({exc})")
+                say(f"{key}: unsupported ({exc})")
                 continue
             entries.append({"id": key, "solver": solver, "mode": mode, "profile": profile,
                             "status": "ok", **entry})
             rows.extend((key, *r) for r in got)
             call_times[key] = _best_times(got, len(trace))
             _write(out, meta, entries, rows, call_times)
-            print(_line(key, entry))
-    print(f"wrote {out / 'replay.json'} and {out / 'replay.csv'}")
+            say(_line(key, entry))
+    say(f"wrote {out / 'replay.json'} and {out / 'replay.csv'}")
     return 0
 
 

@@ -100,7 +100,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         print(f"replaying the {len(replayed[0].updates)} QPs of {replay_case.id} "  # type: ignore[union-attr]
               "with every backend of the run")
         run_replay(args.out / "mpc.trace.npz", args.out, argv, p.solvers, p.modes, p.profiles,
-                   p.settings, repeats=1)
+                   p.settings, repeats=1, say=print)
     print(f"report: {write_report(args.out)}")
     return 0
 

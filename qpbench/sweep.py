@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import sys
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from functools import lru_cache
@@ -203,7 +204,8 @@ def _result(future: Any, point: Point) -> CaseRun:
 
 
 def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: str | None,
-                  settings: dict[str, dict[str, Any]], overwrite: bool) -> int:
+                  settings: dict[str, dict[str, Any]], overwrite: bool,
+                  say: Callable[[str], None]) -> int:
     """``qpbench sweep FILE``: run the grid, write results as points finish, then the report."""
     from qpbench.controllers.receding import SOLVE_FIELDS
     from qpbench.report import write_report
@@ -224,10 +226,10 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
 
     def done(point: Point, run: CaseRun) -> None:
         writer.add(run.entry, run.rows, run.traces)
-        print(f"{point.id}: {run.entry['status']}"
+        say(f"{point.id}: {run.entry['status']}"
               + (f" ({run.entry['error']})" if run.entry["error"] else ""))
 
-    print(f"{len(points)} points on {where}")
+    say(f"{len(points)} points on {where}")
     execute(points, settings, jobs, scheduler, done)
-    print(f"wrote {writer.results_path}; report: {write_report(out)}")
+    say(f"wrote {writer.results_path}; report: {write_report(out)}")
     return 0
