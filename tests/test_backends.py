@@ -408,3 +408,27 @@ def test_a_solver_without_duals_is_judged_on_its_primal_residual(world):
     controller.control(world.lqr_lap.log.x[0])
     (record,) = [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
     assert record["ok"] and np.isnan(record["dual_residual"]) and np.isnan(record["duality_gap"])
+
+
+@pytest.mark.skipif("proxsuite" not in INSTALLED, reason="proxsuite is not installed")
+def test_proxsuite_hot_starts_from_its_previous_result_unless_told_otherwise():
+    import proxsuite
+
+    guess = proxsuite.proxqp.InitialGuess
+    P, steps, rows = mixed_problem()
+    qp = small_qp(P, steps, rows)
+    hint = WarmStart(np.zeros(qp.n), np.zeros(qp.m))
+    seen = {}
+    for settings in ({}, {"initial_guess": "NO_INITIAL_GUESS"}):
+        backend = make_backend("proxsuite", qp, mode="hot", settings=settings)
+        used = []
+        for step in steps:
+            update = to_update(qp, step)
+            qp.apply(update)
+            assert backend.solve(update, hint).status is Status.SOLVED
+            used.append(backend._solver.settings.initial_guess)
+        seen[bool(settings)] = used
+    assert seen[False] == [guess.WARM_START, guess.WARM_START_WITH_PREVIOUS_RESULT]
+    assert seen[True] == [guess.NO_INITIAL_GUESS] * 2
+    with pytest.raises(ConfigError, match="unknown initial_guess 'SOMETIMES'"):
+        make_backend("proxsuite", qp, settings={"initial_guess": "SOMETIMES"})

@@ -7,7 +7,13 @@ bounds stay infinite). ``H`` is the stored upper triangle.
 Modes: ``cold`` sets up and solves from ProxQP's own initial guess (the equality-
 constrained one); ``warm`` sets up and starts from the hint (primal and duals); ``hot``
 keeps one workspace, ``update``\ s its values (the preconditioner is kept, ProxQP's
-default) and starts from the hint, which is the previous solution shifted one step.
+default) and starts from its own previous result (``WARM_START_WITH_PREVIOUS_RESULT``,
+ProxQP's way for a sequence of close problems), not from the harness's shifted hint.
+Measured on the first 400 QPs of the MPC lap (PIQP's hints, ``safe`` constraints), a hot
+start from the hint made ProxQP about 100 times slower than its previous result (median
+60 ms against 0.54 ms, p99 126 ms against 9.5 ms). A user's ``initial_guess`` setting
+(``--set proxsuite.initial_guess=NAME``, a name of ``proxsuite.proxqp.InitialGuess``)
+replaces these choices in every mode.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import proxsuite
 
 from formulations.qp import QPUpdate, WarmStart
 from formulations.split import RowStack
+from qpbench.errors import ConfigError
 from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, reject_unknown, timed
 
 proxqp = proxsuite.proxqp
@@ -52,9 +59,14 @@ class ProxsuiteBackend(Backend):
 
     @classmethod
     def check_settings(cls, settings: dict[str, Any]) -> None:
-        """Reject settings ProxQP does not have."""
+        """Reject settings ProxQP does not have, and initial guesses it does not know."""
         known = {a for a in dir(proxqp.sparse.QP(1, 0, 0).settings) if not a.startswith("_")}
         reject_unknown(cls.name, settings, known)
+        guess = settings.get("initial_guess")
+        if guess is not None and not hasattr(proxqp.InitialGuess, str(guess)):
+            names = [n for n in dir(proxqp.InitialGuess) if n.isupper()]
+            raise ConfigError(f"proxsuite: unknown initial_guess {guess!r} "
+                              f"(choose from {', '.join(names)})")
 
     def _setup(self) -> None:
         qp = self.qp
@@ -67,12 +79,16 @@ class ProxsuiteBackend(Backend):
         self._C.refresh(qp.A.data)
         solver = proxqp.sparse.QP(qp.n, self._eq_rows.size, self._in_rows.size)
         for key, value in self.solver_settings.items():
+            if key == "initial_guess":
+                value = getattr(proxqp.InitialGuess, str(value))
             setattr(solver.settings, key, value)
         self._cold_guess = solver.settings.initial_guess
+        self._own_guess = "initial_guess" in self.settings
         solver.init(qp.P, qp.q, self._A.matrix, qp.l[self._eq_rows], self._C.matrix,
                     qp.l[self._in_rows], qp.u[self._in_rows])
         self._solver = solver
         self._start: tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
+        self._ready_once = False
 
     def _update(self, update: QPUpdate) -> None:
         qp = self.qp
@@ -83,19 +99,28 @@ class ProxsuiteBackend(Backend):
         self._start = None
 
     def _warm_start(self, hint: WarmStart) -> None:
+        if self.mode == "hot" and self._ready_once:
+            return  # its previous result is the better start (module docstring)
         y = None if hint.y is None else hint.y[self._eq_rows]
         z = None if hint.y is None else hint.y[self._in_rows]
         self._start = (hint.x, y, z)
 
     def _solve(self) -> SolveResult:
-        solver = self._solver
-        if self._start is None:
-            solver.settings.initial_guess = self._cold_guess
-            _, ns = timed(solver.solve)
+        solver, guess = self._solver, proxqp.InitialGuess
+        if self._own_guess:
+            pass  # the user's initial_guess, as set up
+        elif self.mode == "hot" and self._ready_once:
+            solver.settings.initial_guess = guess.WARM_START_WITH_PREVIOUS_RESULT
+        elif self._start is not None:
+            solver.settings.initial_guess = guess.WARM_START
         else:
-            solver.settings.initial_guess = proxqp.InitialGuess.WARM_START
+            solver.settings.initial_guess = self._cold_guess
+        if self._start is not None and solver.settings.initial_guess == guess.WARM_START:
             _, ns = timed(solver.solve, *self._start)
+        else:
+            _, ns = timed(solver.solve)
         self._start = None
+        self._ready_once = True
         result, info = solver.results, solver.results.info
         status = _STATUS.get(str(info.status).split(".")[-1], Status.ERROR)
         x = y = None
