@@ -159,6 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
+    if hasattr(sys.stdout, "reconfigure"):  # a line as soon as a case ends, even in a pipe
+        sys.stdout.reconfigure(line_buffering=True)
     try:
         if args.command == "run" and args.resume is not None:
             args = _resumed(parser, argv, args.resume)
