@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--out", type=Path, default=Path("qpbench-sweep"),
                      help="output directory (default ./qpbench-sweep)")
     swp.add_argument("--overwrite", action="store_true", help="replace results in --out")
+    swp.add_argument("--case-timeout", type=opt.positive_float, default=CASE_TIMEOUT_S,
+                     metavar="S", help="wall-clock limit of one point on the local pool "
+                                       f"(default {CASE_TIMEOUT_S:g})")
     trk = sub.add_parser("track", help="validate a track file and draw it (PNG)")
     trk.add_argument("file", help="a TOML track file or a bundled track name")
     trk.add_argument("--out", type=Path, default=None,
@@ -168,7 +171,8 @@ def main(argv: list[str] | None = None) -> int:
             return COMMANDS[args.command](args)
         if args.command == "sweep":
             return sweep_command(args.file, args.out, argv, args.jobs, args.scheduler,
-                                 opt.settings(args.set), args.overwrite, print)
+                                 opt.settings(args.set), args.overwrite, print,
+                                 args.case_timeout)
         if args.command == "replay":
             return run_replay(args.trace, args.out, argv, opt.solvers(args.solvers),
                               opt.choices(args.modes, MODES, "modes"),

@@ -20,7 +20,10 @@ Every combination is one point: one case flown in its own world (track, N, K_SS)
 run on ``--jobs`` local worker processes (default) or on a Dask distributed cluster
 (``--scheduler tcp://HOST:PORT``); results land in the usual results files, each case with
 its ``params``, and the run's metadata says how many points ran side by side, since
-timings measured under parallel load are not those of a quiet machine.
+timings measured under parallel load are not those of a quiet machine. On the local pool
+each point runs in its own child process under ``--case-timeout``, so a crashing solver
+ends only its point; on Dask a worker that dies is Dask's to report, and its point ends
+as ``crashed``.
 """
 
 from __future__ import annotations
@@ -148,13 +151,25 @@ def _world(track: str, horizon: int, safe_set_points: int) -> World:
     return World(load_track(track), horizon, safe_set_points)
 
 
-def run_point(point: Point, settings: dict[str, dict[str, Any]]) -> CaseRun:
-    """Fly one point (in a worker); its results entry carries the point's parameters."""
+def run_point(point: Point, settings: dict[str, dict[str, Any]],
+              timeout_s: float | None = None) -> CaseRun:
+    """Fly one point (in a worker); its results entry carries the point's parameters.
+
+    With ``timeout_s`` the point runs in its own child process under that wall-clock
+    limit, so a solver that crashes takes only its point down (local pool workers can
+    have children; Dask's cannot, and Dask itself reports a worker that died).
+    """
     from threadpoolctl import threadpool_limits
+
+    from qpbench.isolation import run_isolated
 
     with threadpool_limits(limits=1):
         world = _world(point.track, point.horizon, point.safe_set_points)
-        run = run_case(world, point.case, RunOptions(laps=point.laps, settings=settings))
+        options = RunOptions(laps=point.laps, settings=settings)
+        if timeout_s is None:
+            run = run_case(world, point.case, options)
+        else:
+            run = run_isolated(world, point.case, options, timeout_s)
     run.entry["id"], run.entry["params"] = point.id, point.params
     run.rows = [(point.id, *row[1:]) for row in run.rows]
     run.traces = {k.replace(point.case.id, point.id, 1): v for k, v in run.traces.items()}
@@ -162,13 +177,13 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]]) -> CaseRun:
 
 
 def execute(points: list[Point], settings: dict[str, dict[str, Any]], jobs: int,
-            scheduler: str | None, on_done: Any) -> None:
+            scheduler: str | None, on_done: Any, timeout_s: float = 3600.0) -> None:
     """Run every point, handing each finished :class:`CaseRun` to ``on_done``."""
     if scheduler is not None:
         _on_dask(points, settings, scheduler, on_done)
         return
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(run_point, p, settings): p for p in points}
+        futures = {pool.submit(run_point, p, settings, timeout_s): p for p in points}
         for future in as_completed(futures):
             on_done(futures[future], _result(future, futures[future]))
 
@@ -205,7 +220,7 @@ def _result(future: Any, point: Point) -> CaseRun:
 
 def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: str | None,
                   settings: dict[str, dict[str, Any]], overwrite: bool,
-                  say: Callable[[str], None]) -> int:
+                  say: Callable[[str], None], timeout_s: float = 3600.0) -> int:
     """``qpbench sweep FILE``: run the grid, write results as points finish, then the report."""
     from qpbench.controllers.receding import SOLVE_FIELDS
     from qpbench.report import write_report
@@ -230,6 +245,6 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
               + (f" ({run.entry['error']})" if run.entry["error"] else ""))
 
     say(f"{len(points)} points on {where}")
-    execute(points, settings, jobs, scheduler, done)
+    execute(points, settings, jobs, scheduler, done, timeout_s)
     say(f"wrote {writer.results_path}; report: {write_report(out)}")
     return 0

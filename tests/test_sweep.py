@@ -91,3 +91,15 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
     assert main(["sweep", str(sweep_file(tmp_path)), "--scheduler", "tcp://127.0.0.1:9",
                  "--out", str(tmp_path / "out")]) == 2
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
+
+
+def test_a_crashing_point_takes_only_itself_down_on_the_local_pool(tmp_path):
+    import test_isolation  # noqa: F401  (registers the faulty test backends)
+
+    grid = GRID.replace('solvers = ["piqp", "osqp"]', 'solvers = ["t-abort", "piqp"]')
+    assert main(["sweep", str(sweep_file(tmp_path, grid)), "--jobs", "2", "--out",
+                 str(tmp_path / "out")]) == 0
+    cases = {c["id"]: c for c in load_results(tmp_path / "out")["cases"]}
+    statuses = {(c["solver"], c["params"]["horizon"]): c["status"] for c in cases.values()}
+    assert statuses == {("t-abort", 10): "crashed", ("t-abort", 20): "crashed",
+                        ("piqp", 10): "ok", ("piqp", 20): "ok"}
