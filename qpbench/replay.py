@@ -29,9 +29,10 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from qpbench.controllers.receding import failure_reason
 from qpbench.errors import QPBenchError, SolverNotAvailable, Unsupported
 from qpbench.metrics import ResidualChecker
-from qpbench.results import atomic_write, metadata
+from qpbench.results import atomic_write, json_default, metadata
 from qpbench.solvers import SolveResult, Status, backend_class, make_backend
 from qpbench.stats import GEOMEAN_SHIFT_MS, summary
 from qpbench.trace import Trace, load_trace
@@ -114,8 +115,7 @@ def _row(trace: Trace, ref: Reference, checker: ResidualChecker, tol: float, k: 
         ok = False
     else:
         res = checker(r.x, r.y)
-        ok = (r.status is Status.SOLVED and res.primal_rel <= tol
-              and (r.y is None or res.dual_rel <= tol))
+        ok = not failure_reason(r, res, tol)
         f_ref = ref.objective[k]
         accuracy = (res.objective, abs(res.objective - f_ref) / max(1.0, abs(f_ref)),
                     float(np.max(np.abs(_u0(trace, r.x) - ref.u0[k]))),
@@ -233,18 +233,12 @@ def _write(out: Path, meta: dict[str, Any], entries: list[dict[str, Any]], rows:
     doc = {"format": REPLAY_FORMAT, "version": REPLAY_VERSION, "meta": meta, "entries": entries,
            "performance_profile": {"tau": TAUS.tolist(),
                                    "share": performance_profile(call_times, TAUS)}}
-    atomic_write(out / "replay.json", json.dumps(doc, indent=1, default=_plain).encode())
+    atomic_write(out / "replay.json", json.dumps(doc, indent=1, default=json_default).encode())
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(("id", *ROW_FIELDS))
     writer.writerows(rows)
     atomic_write(out / "replay.csv", buf.getvalue().encode())
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def _line(key: str, e: dict[str, Any]) -> str:

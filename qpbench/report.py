@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from qpbench import figures
-from qpbench.choice import recommend, success_rate
+from qpbench.choice import call_ms, recommend, success_rate
 from qpbench.errors import QPBenchError
 from qpbench.results import atomic_write, load_results
 from qpbench.track import Track, load_track, parse_track
@@ -155,7 +155,7 @@ def _summary_table(cases: list[dict[str, Any]], accuracy: dict[str, float]) -> l
         laps, s = c["laps"], c["solves"]
         times = [lap["lap_time_s"] for lap in laps]
         out = max((lap["max_track_violation_m"] for lap in laps), default=None)
-        call = s.get("call_ms") or s["solve_ms"]
+        call = {k: call_ms(c, k) for k in ("median", "p99", "max")} if s["count"] else {}
         status = c["status"] if not c["error"] else f"{c['status']}: {c['error']}"
         lines.append(
             f"| {c['id']} | {status} | {len(laps)} | {_fmt(times[-1] if times else None)} | "

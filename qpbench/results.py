@@ -123,7 +123,7 @@ class ResultsWriter:
     def save(self) -> None:
         """Write every file anew (atomically)."""
         doc = {"format": FORMAT, "version": VERSION, "meta": self.meta, "cases": self.cases}
-        text = json.dumps(doc, indent=1, allow_nan=False, default=_plain)
+        text = json.dumps(doc, indent=1, allow_nan=False, default=json_default)
         atomic_write(self.out / "solves.csv", self._csv.getvalue().encode())
         buf = io.BytesIO()
         np.savez_compressed(buf, **self._traces)  # type: ignore[arg-type]
@@ -131,7 +131,8 @@ class ResultsWriter:
         atomic_write(self.results_path, text.encode())
 
 
-def _plain(value: Any) -> Any:
+def json_default(value: Any) -> Any:
+    """NumPy scalars as plain numbers for :func:`json.dumps`."""
     if isinstance(value, np.generic):
         return value.item()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -119,7 +119,7 @@ class RecedingController:
         t2 = time.perf_counter_ns()
         result = self._well_formed(result)
         res = None if result.x is None else self.checker(result.x, result.y)
-        reason = self._failure(result, res)
+        reason = failure_reason(result, res, self.tolerance)
         if not reason:
             self._z, self._y, self._streak = result.x, result.y, 0
         elif hint is not None:
@@ -147,17 +147,20 @@ class RecedingController:
                                    message=f"malformed {name}: {got}, expected ({size},) floats")
         return result
 
-    def _failure(self, result: SolveResult, res: Residuals | None) -> str:
-        """Why the step's solution cannot be applied, or "" when it can."""
-        if result.status is not Status.SOLVED:
-            detail = f": {result.message}" if result.status is Status.ERROR else ""
-            return f"status {result.status.value}{detail}"
-        if res is None:
-            return "no solution returned"
-        tol = self.tolerance
-        if res.primal_rel <= tol and (result.y is None or res.dual_rel <= tol):
-            return ""
-        return f"residuals outside {tol:g} (primal {res.primal_rel:.1e}, dual {res.dual_rel:.1e})"
+def failure_reason(result: SolveResult, res: Residuals | None, tol: float) -> str:
+    """Why a solution cannot be applied, or "" when it can (the harness's one rule).
+
+    The status must be solved and the relative primal and dual residuals within ``tol``;
+    a solver that returns no duals is judged on its primal residual alone.
+    """
+    if result.status is not Status.SOLVED:
+        detail = f": {result.message}" if result.status is Status.ERROR else ""
+        return f"status {result.status.value}{detail}"
+    if res is None:
+        return "no solution returned"
+    if res.primal_rel <= tol and (result.y is None or res.dual_rel <= tol):
+        return ""
+    return f"residuals outside {tol:g} (primal {res.primal_rel:.1e}, dual {res.dual_rel:.1e})"
 
 
 def _record(
