@@ -12,7 +12,7 @@ import pytest
 
 from qpbench.cli import main
 from qpbench.results import load_results
-from qpbench.solvers import SolveResult, backend_class, register
+from qpbench.solvers import SolveResult, backend_class, register, unregister
 
 PIQP = backend_class("piqp")
 
@@ -58,8 +58,16 @@ def _nan(self, result):
 
 FAULTS = {"t-abort": _abort, "t-hang": _hang, "t-raise": _raise, "t-memory": _memory,
           "t-garbage": _garbage, "t-nan": _nan}
-for _name, _fault in FAULTS.items():
-    register(faulty(_name, _fault))
+
+
+@pytest.fixture(autouse=True, scope="module")
+def faulty_backends():
+    """Known while this module's tests run (and in the workers they fork), not elsewhere."""
+    for name, fault in FAULTS.items():
+        register(faulty(name, fault))
+    yield
+    for name in FAULTS:
+        unregister(name)
 
 MPC_LOOP = ["--controllers", "mpc", "--track", "loop", "--no-replay", "-q"]
 

@@ -5,6 +5,7 @@ import pytest
 from qpbench.cli import main
 from qpbench.errors import QPBenchError
 from qpbench.results import load_results
+from qpbench.solvers import register, unregister
 from qpbench.sweep import load_sweep
 
 GRID = """
@@ -94,8 +95,16 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
 
 
 def test_a_crashing_point_takes_only_itself_down_on_the_local_pool(tmp_path):
-    import test_isolation  # noqa: F401  (registers the faulty test backends)
+    from test_isolation import FAULTS, faulty
 
+    register(faulty("t-abort", FAULTS["t-abort"]))
+    try:
+        run_crashing_sweep(tmp_path)
+    finally:
+        unregister("t-abort")
+
+
+def run_crashing_sweep(tmp_path):
     grid = GRID.replace('solvers = ["piqp", "osqp"]', 'solvers = ["t-abort", "piqp"]')
     assert main(["sweep", str(sweep_file(tmp_path, grid)), "--jobs", "2", "--out",
                  str(tmp_path / "out")]) == 0

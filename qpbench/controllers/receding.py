@@ -78,6 +78,7 @@ class RecedingController:
         self.tolerance = backend.accept_tolerance if tolerance is None else tolerance
         """Relative residual within which the harness accepts a solution."""
         self.checker = ResidualChecker(self.formulation.qp)
+        self._n, self._m = self.formulation.qp.n, self.formulation.qp.m
         self.records: list[tuple] = []
         self._x0 = self.formulation.horizon.x.view(np.arange(self.formulation.qp.n))[0]
         self.reset()
@@ -136,16 +137,22 @@ class RecedingController:
 
     def _well_formed(self, result: SolveResult) -> SolveResult:
         """The result, or an error result when its vectors have the wrong shape or type."""
-        qp = self.formulation.qp
-        for name, size in (("x", qp.n), ("y", qp.m)):
+        if _fits(result.x, self._n) and _fits(result.y, self._m):
+            return result  # the per-step path: two cheap tests
+        for name, size in (("x", self._n), ("y", self._m)):
             v = getattr(result, name)
-            if v is not None and (not isinstance(v, np.ndarray) or v.shape != (size,)
-                                  or v.dtype != np.float64):
+            if not _fits(v, size):
                 got = getattr(v, "shape", type(v).__name__)
                 return SolveResult(Status.ERROR, None, None, result.iterations,
                                    result.setup_ns, result.update_ns, result.solve_ns,
                                    message=f"malformed {name}: {got}, expected ({size},) floats")
         return result
+
+def _fits(v: object, size: int) -> bool:
+    """Whether ``v`` is None or a float64 vector of ``size`` entries."""
+    return v is None or (type(v) is np.ndarray and v.shape == (size,)
+                         and v.dtype == np.float64)
+
 
 def failure_reason(result: SolveResult, res: Residuals | None, tol: float) -> str:
     """Why a solution cannot be applied, or "" when it can (the harness's one rule).

@@ -20,7 +20,7 @@ from qpbench.solvers.qpsolvers_ import PREFIX, generic_backend, install_hint, qp
 
 __all__ = [
     "MODES", "PROFILES", "Backend", "BackendInfo", "Capabilities", "SolveResult", "Status",
-    "available", "backend_class", "known", "make_backend", "register", "resolve",
+    "available", "backend_class", "known", "make_backend", "register", "resolve", "unregister",
 ]
 
 
@@ -61,6 +61,11 @@ def register(cls: type[Backend]) -> None:
     if cls.name in _KNOWN or cls.name.startswith(PREFIX):
         raise ConfigError(f"backend name '{cls.name}' is taken")
     _REGISTERED[cls.name] = cls
+
+
+def unregister(name: str) -> None:
+    """Forget a backend made known by :func:`register`."""
+    _REGISTERED.pop(name, None)
 
 
 def known() -> list[str]:
