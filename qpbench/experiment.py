@@ -9,6 +9,7 @@ they never stop the other cases.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -22,7 +23,7 @@ from qpbench.controllers.safe_set import LMPCParameters, SafeSet
 from qpbench.drone import DT, INPUT_BOUND
 from qpbench.errors import QPBenchError, Unsupported
 from qpbench.sim import LapLimits, LapResult, fly_lap
-from qpbench.solvers import make_backend
+from qpbench.solvers import backend_class, make_backend
 from qpbench.stats import GEOMEAN_SHIFT_MS, summary
 from qpbench.trace import TraceRecorder
 from qpbench.world import ConstraintForm, World
@@ -152,8 +153,22 @@ def fly_case(
 def collect(case: Case, outcome: CaseOutcome, options: RunOptions) -> CaseRun:
     """The results entry, solve rows and lap traces of a case's outcome."""
     run = _collect(case, outcome.laps, outcome.status, outcome.error, options.budget_ms)
+    run.entry["settings"] = case_settings(case, options)
     run.recorder = outcome.recorder
     return run
+
+
+def case_settings(case: Case, options: RunOptions) -> dict[str, Any] | None:
+    """The solver settings a case ran with (pinned, profile, user), or None without a solver."""
+    if not case.solver:
+        return None
+    try:
+        cls = backend_class(case.solver)
+    except QPBenchError:
+        return None  # not installed or unknown: the case's status says so
+    settings = cls.effective_settings(case.profile or "default",
+                                      options.settings.get(case.solver, {}))
+    return json.loads(json.dumps(settings, default=str))
 
 
 def _fly(  # type: ignore[no-untyped-def]

@@ -37,7 +37,8 @@ def write_report(out: Path) -> Path:
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
     drawn = _figures(_track(meta, cases), cases, traces, calls, replay, fig_dir)
-    lines = _header(meta) + _summary_table(cases, accuracy) + _figure_section(drawn, out)
+    lines = _header(meta) + _summary_table(cases, accuracy) + _settings_section(cases)
+    lines += _figure_section(drawn, out)
     lines += _sweep_section(meta, cases, fig_dir, out)
     lines += _replay_section(replay) + recommend(cases, accuracy, meta) + _reading()
     path = out / "report.md"
@@ -131,7 +132,9 @@ def _header(meta: dict[str, Any]) -> list[str]:
         f"- command: `{' '.join(meta['command'])}`",
         f"- machine: {machine['cpu']}, {machine['cores']} cores, {machine['system']} "
         f"{machine['release']}; BLAS threads pinned to {meta.get('threads', 'unknown')}",
-        f"- qpbench {meta['qpbench_version']}, Python {meta['python']}, "
+        f"- qpbench {meta['qpbench_version']}"
+        f"{' (commit ' + meta['qpbench_commit'][:12] + ')' if meta.get('qpbench_commit') else ''}"
+        f", Python {meta['python']}, "
         f"NumPy {meta['numpy']}; solvers: {versions or 'none'}",
         f"- started {meta['start_time']}", "",
     ] + ([f"**Measured under parallel load**: {meta['jobs']} cases ran side by side, so "
@@ -179,6 +182,22 @@ _CAPTIONS = {
     "solve_times": "Backend call per step, every case (closed loop: each flies its own laps).",
     "profile": "Performance profile on one replayed QP sequence (identical QPs for all).",
 }
+
+
+def _settings_section(cases: list[dict[str, Any]]) -> list[str]:
+    """The settings each solver ran with, per profile (older results lack them)."""
+    seen: dict[tuple[str, str], str] = {}
+    for c in cases:
+        if c.get("solver") and c.get("settings") is not None:
+            text = ", ".join(f"`{k}={v}`" for k, v in sorted(c["settings"].items()))
+            seen.setdefault((c["solver"], c.get("profile") or "default"), text or "none")
+    if not seen:
+        return []
+    lines = ["## Solver settings", "",
+             "Pinned by the backend, then the profile's tolerances, then `--set`:", "",
+             "| solver | profile | settings |", "|---|---|---|"]
+    lines += [f"| {solver} | {profile} | {text} |" for (solver, profile), text in seen.items()]
+    return lines + [""]
 
 
 def _figure_section(drawn: dict[str, Path], out: Path) -> list[str]:

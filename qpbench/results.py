@@ -14,7 +14,10 @@ import io
 import json
 import os
 import platform
+import subprocess
 import sys
+from functools import cache
+from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
@@ -48,10 +51,48 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def _git(directory: Path, *args: str) -> str | None:
+    try:
+        done = subprocess.run(["git", "-C", str(directory), *args], capture_output=True,
+                              text=True, timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+@cache
+def source_commit() -> str | None:
+    """The git commit qpbench was installed from (``-dirty`` with local changes), if known.
+
+    Looked up in the directory pip recorded for the install (``direct_url.json``), then
+    around the package itself; a checkout counts only if it holds qpbench's own sources.
+    """
+    places = []
+    try:
+        direct = json.loads(importlib_metadata.distribution("qpbench").read_text(
+            "direct_url.json") or "{}")
+        url = str(direct.get("url", ""))
+        if url.startswith("file://"):
+            places.append(Path(url[len("file://"):]))
+    except (importlib_metadata.PackageNotFoundError, json.JSONDecodeError):
+        pass
+    places.append(Path(__file__).resolve().parent)
+    for place in places:
+        top = _git(place, "rev-parse", "--show-toplevel") if place.is_dir() else None
+        if top is None or not (Path(top) / "qpbench" / "results.py").is_file():
+            continue
+        commit = _git(Path(top), "rev-parse", "HEAD")
+        if commit:
+            dirty = _git(Path(top), "status", "--porcelain", "--untracked-files=no")
+            return commit + ("-dirty" if dirty else "")
+    return None
+
+
 def metadata(command: list[str], solver_versions: dict[str, str]) -> dict[str, Any]:
-    """Run metadata: versions, machine, command, start time."""
+    """Run metadata: versions (qpbench's commit too, when known), machine, command, start."""
     return {
         "qpbench_version": __version__,
+        "qpbench_commit": source_commit(),
         "python": sys.version.split()[0],
         "machine": {
             "cpu": cpu_model(), "cores": os.cpu_count(), "system": platform.system(),

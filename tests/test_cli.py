@@ -1,4 +1,5 @@
 import json
+import re
 
 import pytest
 
@@ -14,8 +15,10 @@ def test_lqr_run_writes_the_results_contract(tmp_path, capsys):
     assert "lap time 130.35 s" in out
     doc = json.loads((tmp_path / "results.json").read_text())
     assert doc["format"] == FORMAT and doc["version"] == VERSION
-    assert {"qpbench_version", "python", "machine", "solver_versions", "command",
-            "start_time"} <= set(doc["meta"])
+    assert {"qpbench_version", "qpbench_commit", "python", "machine", "solver_versions",
+            "command", "start_time"} <= set(doc["meta"])
+    commit = doc["meta"]["qpbench_commit"]
+    assert commit is None or re.fullmatch(r"[0-9a-f]{40}(-dirty)?", commit)
     (case,) = doc["cases"]
     assert case["controller"] == "lqr" and case["solver"] is None
     assert case["status"] == "ok" and case["error"] is None
@@ -31,11 +34,13 @@ def test_lqr_run_writes_the_results_contract(tmp_path, capsys):
 
 def test_short_lmpc_run_records_every_lap_and_solve(tmp_path):
     args = ["--solvers", "piqp", "--controllers", "lmpc", "--laps", "1", "--constraints",
-            "paper", "--out", str(tmp_path), "-q"]
+            "paper", "--set", "piqp.max_iter=250", "--out", str(tmp_path), "-q"]
     assert main(args) == 0
     doc = load_results(tmp_path)
     case = doc["cases"][-1]
     assert case["controller"] == "lmpc" and case["solver"] == "piqp"
+    # what the solver ran with: the backend's pinned settings, then the user's
+    assert case["settings"] == {"verbose": False, "compute_timings": True, "max_iter": 250}
     assert case["status"] == "ok"
     (lap,) = case["laps"]
     assert 50.0 < lap["lap_time_s"] < 60.0  # NOTES: 56.4 s for an exact solve

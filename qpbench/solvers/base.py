@@ -123,9 +123,14 @@ class Backend(ABC):
             raise Unsupported(f"{self.name} cannot run in mode '{self.mode}' "
                               f"(it supports {', '.join(self.capabilities.modes)})")
         check_profile(self.profile)
-        merged = {**self.pinned, **profile_settings(self.solver, self.profile), **self.settings}
+        merged = self.effective_settings(self.profile, self.settings)
         self.check_settings(merged)
         self.solver_settings = merged
+
+    @classmethod
+    def effective_settings(cls, profile: str, settings: dict[str, Any]) -> dict[str, Any]:
+        """The settings the solver runs with: pinned, then the profile's, then ``settings``."""
+        return {**cls.pinned, **profile_settings(cls.solver, profile), **settings}
 
     @property
     def accept_tolerance(self) -> float:
