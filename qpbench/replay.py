@@ -132,13 +132,18 @@ def _summary(rows: list[tuple], repeats: int) -> dict[str, Any]:
     medians = [float(np.median(data["call_ns"][later & (data["repeat"] == i)]) / 1e6)
                for i in range(repeats)] if later.any() else []
     spread = (max(medians) / min(medians) - 1.0) if medians and min(medians) > 0 else 0.0
+    steps = data["step"][later].astype(int)
+    best = np.full(int(steps.max(initial=0)) + 1, np.inf)
+    np.minimum.at(best, steps, data["call_ns"][later] / 1e6)
     iterations = data["iterations"].copy()
     iterations[iterations < 0] = np.nan
     ok = data["ok"].astype(bool)
     return {
         "solves": len(rows),
+        "repeats": repeats,
         "success_rate": float(ok.mean()) if rows else None,
         "call_ms": summary(data["call_ns"][later] / 1e6, GEOMEAN_SHIFT_MS),
+        "best_call_ms": summary(best[np.isfinite(best)], GEOMEAN_SHIFT_MS),
         "solve_ms": summary(data["solve_ns"][later] / 1e6, GEOMEAN_SHIFT_MS),
         "first_call_ms": summary(data["call_ns"][~later] / 1e6),
         "repeat_medians_ms": medians,
@@ -246,7 +251,8 @@ def _line(key: str, e: dict[str, Any]) -> str:
         return "-" if x is None else format(x, spec)
 
     text = (f"{key}: {e['success_rate']:.1%} solved within tolerance, call median "
-            f"{fmt(e['call_ms']['median'], '.3f')} ms (p99 {fmt(e['call_ms']['p99'], '.3f')}), "
+            f"{fmt(e['call_ms']['median'], '.3f')} ms (p99 {fmt(e['call_ms']['p99'], '.3f')}; "
+            f"best of {e['repeats']} repeats {fmt(e['best_call_ms']['median'], '.3f')}), "
             f"objective error median {fmt(e['objective_error']['median'], '.1e')}, "
             f"|u0 - u0_ref| max {fmt(e['u0_error']['max'], '.2e')}")
     return text + (f"; warning: {e['warning']}" if e["warning"] else "")

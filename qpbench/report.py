@@ -245,15 +245,20 @@ def _replay_section(replay: dict[str, Any] | None) -> list[str]:
     lines = ["## Open loop: one QP sequence for every solver", "",
              f"The {replay['meta']['qps']} QPs of `{case.get('id', '?')}`, replayed with the "
              f"recorded hints; reference: {replay['meta'].get('reference_solver')} at 1e-9.",
-             "", "| backend | solved % | call median / p99 ms | objective error (median) | "
-             "max abs u0 - u0_ref | note |", "|---|---|---|---|---|---|"]
+             "Best of repeats: each QP's fastest call over the repeats, which filters out "
+             "what other work on the machine added.",
+             "", "| backend | solved % | call median / p99 ms | best of repeats, median ms | "
+             "objective error (median) | max abs u0 - u0_ref | note |",
+             "|---|---|---|---|---|---|---|"]
     for e in replay["entries"]:
         if e["status"] != "ok":
-            lines.append(f"| {e['id']} | {e['status']} | | | | {e.get('error', '')} |")
+            lines.append(f"| {e['id']} | {e['status']} | | | | | {e.get('error', '')} |")
             continue
+        best = e.get("best_call_ms", {}).get("median")  # older replays lack it
         lines.append(
             f"| {e['id']} | {_fmt(100 * e['success_rate'], '.1f')} | "
             f"{_fmt(e['call_ms']['median'], '.3f')} / {_fmt(e['call_ms']['p99'], '.3f')} | "
+            f"{_fmt(best, '.3f')} | "
             f"{_fmt(e['objective_error']['median'], '.1e')} | {_fmt(e['u0_error']['max'], '.2e')}"
             f" | {e.get('warning') or ''} |")
     return lines + [""]

@@ -76,6 +76,13 @@ def test_replay_repeats_the_closed_loop_solves(recorded):
     assert summary["success_rate"] == 1.0 and summary["objective_error"]["max"] < 1e-6
     assert len(summary["repeat_medians_ms"]) == 2 and summary["first_call_ms"]["n"] == 2
     assert summary["call_ms"]["n"] == 2 * (STEPS - 1)  # first solves kept apart
+    # best of repeats: one figure per QP, the faster of its two calls
+    best = summary["best_call_ms"]
+    assert best["n"] == STEPS - 1 and summary["repeats"] == 2
+    calls = {(r[0], r[1]): r[8] / 1e6 for r in rows if r[0] > 0}
+    fastest = [min(calls[k, 0], calls[k, 1]) for k in range(1, STEPS)]
+    assert best["median"] == pytest.approx(float(np.median(fastest)))
+    assert best["max"] <= summary["call_ms"]["max"]
 
 
 def test_replay_judges_other_solvers_against_the_reference(recorded):
