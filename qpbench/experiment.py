@@ -110,6 +110,35 @@ class CaseOutcome:
     status: str
     error: str | None
     recorder: TraceRecorder | None = None
+    unfinished: list[tuple] = field(default_factory=list)
+    """Solve records of the lap the case was flying when it ended (a crash, a timeout)."""
+
+
+ROW_CHUNK = 100
+"""Steps between two hand-overs of an unfinished lap's solve records (:func:`fly_case`)."""
+
+
+class _Streaming:
+    """A controller that hands its new solve records over every :data:`ROW_CHUNK` steps.
+
+    The hand-over happens between steps, outside the controller's timed spans, so a case
+    that dies mid-lap still leaves the solves it made (``on_rows`` sends them home).
+    """
+
+    def __init__(self, controller: RecedingController,
+                 on_rows: Callable[[list[tuple]], None] | None) -> None:
+        self.controller, self.on_rows, self.sent = controller, on_rows, 0
+        self.records = controller.records
+
+    def reset(self) -> None:
+        self.controller.reset()
+
+    def control(self, x: np.ndarray) -> np.ndarray:
+        u = self.controller.control(x)
+        if self.on_rows is not None and len(self.records) - self.sent >= ROW_CHUNK:
+            self.on_rows(self.records[self.sent:])
+            self.sent = len(self.records)
+        return u
 
 
 def run_case(
@@ -125,14 +154,20 @@ def run_case(
 
 
 def fly_case(
-    world: World, case: Case, options: RunOptions, on_lap: Callable[[Lap, int], None]
+    world: World, case: Case, options: RunOptions, on_lap: Callable[[Lap, int], None],
+    on_rows: Callable[[list[tuple]], None] | None = None,
 ) -> CaseOutcome:
-    """Fly a case's laps, handing each to ``on_lap`` as it finishes; never raises."""
+    """Fly a case's laps, handing each to ``on_lap`` as it finishes; never raises.
+
+    ``on_rows`` receives the solve records of the lap in flight every :data:`ROW_CHUNK`
+    steps (a worker process sends them home, so a timeout does not lose them).
+    """
     laps: list[Lap] = []
     recorders: list[TraceRecorder] = []
+    flying: list[_Streaming] = []
     status, error = "ok", None
     try:
-        for lap in _fly(world, case, options, recorders):
+        for lap in _fly(world, case, options, recorders, flying, on_rows):
             laps.append(lap)
             on_lap(lap, len(laps))
             if not lap[0].completed:
@@ -147,12 +182,15 @@ def fly_case(
     except Exception as exc:  # the harness boundary: a crash becomes a result
         log.exception("case %s crashed", case.id)
         status, error = "crashed", f"{type(exc).__name__}: {exc}"
-    return CaseOutcome(laps, status, error, recorders[0] if recorders else None)
+    in_flight = len(flying) > len(laps)  # a controller whose lap was never handed over
+    unfinished = list(flying[-1].records) if in_flight else []
+    return CaseOutcome(laps, status, error, recorders[0] if recorders else None, unfinished)
 
 
 def collect(case: Case, outcome: CaseOutcome, options: RunOptions) -> CaseRun:
     """The results entry, solve rows and lap traces of a case's outcome."""
-    run = _collect(case, outcome.laps, outcome.status, outcome.error, options.budget_ms)
+    run = _collect(case, outcome.laps, outcome.status, outcome.error, options.budget_ms,
+                   outcome.unfinished)
     run.entry["settings"] = case_settings(case, options)
     run.recorder = outcome.recorder
     return run
@@ -172,9 +210,13 @@ def case_settings(case: Case, options: RunOptions) -> dict[str, Any] | None:
 
 
 def _fly(  # type: ignore[no-untyped-def]
-    world: World, case: Case, options: RunOptions, recorders: list[TraceRecorder]
+    world: World, case: Case, options: RunOptions, recorders: list[TraceRecorder],
+    flying: list[_Streaming], on_rows: Callable[[list[tuple]], None] | None,
 ):
-    """Yield (lap result, solve records) for each lap of the case."""
+    """Yield (lap result, solve records) for each lap of the case.
+
+    Each lap's controller is appended to ``flying`` before the lap starts.
+    """
     if case.controller == "lqr":
         yield world.lqr_lap, []
         return
@@ -190,7 +232,8 @@ def _fly(  # type: ignore[no-untyped-def]
     if case.controller == "mpc":
         params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
         controller = RecedingController(params, backend, recorder=recorder)
-        yield fly_lap(world.model, world.waypoints, controller, limits=options.limits), \
+        flying.append(_Streaming(controller, on_rows))
+        yield fly_lap(world.model, world.waypoints, flying[-1], limits=options.limits), \
             controller.records
         return
     previous = world.lqr_lap
@@ -200,7 +243,8 @@ def _fly(  # type: ignore[no-untyped-def]
                                     margin=form.margin)
         controller = RecedingController(LMPCParameters(formulation, safe_set), backend,  # type: ignore[arg-type]
                                         recorder=recorder)
-        previous = fly_lap(world.model, world.waypoints, controller, extra_steps=extra,
+        flying.append(_Streaming(controller, on_rows))
+        previous = fly_lap(world.model, world.waypoints, flying[-1], extra_steps=extra,
                            limits=options.limits)
         yield previous, controller.records
 
@@ -245,7 +289,7 @@ def _lap_entry(number: int, lap: LapResult, records: list[tuple]) -> dict[str, A
 
 def _collect(
     case: Case, laps: list[tuple[LapResult, list[tuple]]], status: str, error: str | None,
-    budget_ms: float | None = None,
+    budget_ms: float | None = None, unfinished: list[tuple] | None = None,
 ) -> CaseRun:
     entries: list[dict[str, Any]] = []
     rows: list[tuple] = []
@@ -259,7 +303,10 @@ def _collect(
             traces[f"{case.id}/lap{number}/{name}"] = getattr(lap.log, name)[:n]
         traces[f"{case.id}/lap{number}/speed"] = lap.log.speed[: lap.steps]
         traces[f"{case.id}/lap{number}/position"] = lap.log.x[:n][:, [0, 4, 8]]
+    if unfinished:  # the lap in flight when the case ended: its solves count too
+        rows.extend((*head, len(laps) + 1, *r) for r in unfinished)
     entry = {**asdict(case), "id": case.id, "status": status, "error": error, "laps": entries,
+             "unfinished_lap_solves": len(unfinished or ()),
              "solves": solve_summary(rows, budget_ms)}
     return CaseRun(entry, rows, traces)
 

@@ -2,8 +2,9 @@
 
 A solver that segfaults, aborts, hangs or exhausts memory takes only its worker down: the
 case ends as ``crashed`` (with the signal or exit code) or ``timeout``, keeping the laps
-it finished, and the run goes on. The worker sends each lap as it finishes, so nothing a
-case measured before it died is lost.
+it finished, and the run goes on. The worker sends each lap as it finishes, and the solve
+records of the lap in flight every 100 steps, so a case that dies loses at most its last
+100 solves.
 
 Workers are forked (on Linux), so they share the parent's world (track, waypoints, LQR
 lap) and any backend registered at run time. The wall-clock limit only stops a case; it
@@ -38,8 +39,11 @@ def _worker(conn: Connection, world: World, case: Case, options: RunOptions) -> 
     def on_lap(lap: Lap, number: int) -> None:
         conn.send(("lap", lap))
 
-    outcome = fly_case(world, case, options, on_lap)
-    conn.send(("done", outcome.status, outcome.error, outcome.recorder))
+    def on_rows(rows: list[tuple]) -> None:
+        conn.send(("rows", rows))
+
+    outcome = fly_case(world, case, options, on_lap, on_rows)
+    conn.send(("done", outcome.status, outcome.error, outcome.recorder, outcome.unfinished))
     conn.close()
 
 
@@ -58,6 +62,8 @@ class CaseWorker:
         self.timeout_s = timeout_s
         self.deadline = time.monotonic() + timeout_s
         self.laps: list[Lap] = []
+        self.unfinished: list[tuple] = []
+        """Solve records of the lap in flight, as the worker sends them."""
 
     def pump(self, wait_s: float = 0.0) -> CaseRun | None:
         """Read what the worker sent (waiting up to ``wait_s``); the run once it ended."""
@@ -73,18 +79,24 @@ class CaseWorker:
             if remaining <= 0:
                 _stop(self.process)
                 return CaseOutcome(self.laps, "timeout", f"no end within {self.timeout_s:g} s: "
-                                   f"the worker was killed after {len(self.laps)} lap(s)")
+                                   f"the worker was killed after {len(self.laps)} lap(s)",
+                                   unfinished=self.unfinished)
             try:
                 if not self.receiver.poll(max(0.0, min(wait_s, remaining))):
                     return None
                 message = self.receiver.recv()
             except (EOFError, OSError):
-                return _died(self.process, self.laps)
+                return _died(self.process, self.laps, self.unfinished)
             if message[0] == "done":
-                _, status, error, recorder = message
+                _, status, error, recorder, unfinished = message
                 self.process.join(timeout=10)
-                return CaseOutcome(self.laps, status, error, recorder)
+                return CaseOutcome(self.laps, status, error, recorder, unfinished)
+            if message[0] == "rows":
+                self.unfinished.extend(message[1])
+                wait_s = 0.0
+                continue
             self.laps.append(message[1])
+            self.unfinished = []  # the lap carries all its records
             if self.on_lap is not None:
                 self.on_lap(self.case, message[1][0], len(self.laps))
             wait_s = 0.0
@@ -120,14 +132,15 @@ def run_parallel(
                 on_done(worker.case, run)
 
 
-def _died(worker: Any, laps: list[Lap]) -> CaseOutcome:
+def _died(worker: Any, laps: list[Lap], unfinished: list[tuple]) -> CaseOutcome:
     worker.join(timeout=10)
     code = worker.exitcode
     if code is not None and code < 0:
         how = f"signal {signal.Signals(-code).name}"
     else:
         how = f"exit code {code}"
-    return CaseOutcome(laps, "crashed", f"the worker died ({how}) after {len(laps)} lap(s)")
+    return CaseOutcome(laps, "crashed", f"the worker died ({how}) after {len(laps)} lap(s)",
+                       unfinished=unfinished)
 
 
 def _stop(worker: Any) -> None:

@@ -58,6 +58,8 @@ def _nan(self, result):
 
 FAULTS = {"t-abort": _abort, "t-hang": _hang, "t-raise": _raise, "t-memory": _memory,
           "t-garbage": _garbage, "t-nan": _nan}
+LATE = {"t-abort-late": _abort, "t-hang-late": _hang}
+"""Faults from the 250th solve on: the worker has sent two chunks of the lap's records."""
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -65,8 +67,10 @@ def faulty_backends():
     """Known while this module's tests run (and in the workers they fork), not elsewhere."""
     for name, fault in FAULTS.items():
         register(faulty(name, fault))
+    for name, fault in LATE.items():
+        register(faulty(name, fault, after=250))
     yield
-    for name in FAULTS:
+    for name in (*FAULTS, *LATE):
         unregister(name)
 
 MPC_LOOP = ["--controllers", "mpc", "--track", "loop", "--no-replay", "-q"]
@@ -88,6 +92,26 @@ def test_faulty_solvers_end_their_own_case_only(tmp_path):
     assert cases["t-memory"]["status"] == "crashed"
     assert "MemoryError" in cases["t-memory"]["error"]
     assert cases["piqp"]["status"] == "ok" and cases["piqp"]["laps"][0]["completed"]
+
+
+def test_a_case_that_dies_mid_lap_keeps_the_solves_it_sent(tmp_path):
+    out = tmp_path / "run"
+    assert main(["--solvers", "t-abort-late,t-hang-late,t-memory", *MPC_LOOP,
+                 "--case-timeout", "20", "--out", str(out)]) == 0
+    cases = cases_of(out)
+    assert cases["t-hang-late"]["status"] == "timeout"
+    assert cases["t-abort-late"]["status"] == "crashed"
+    assert cases["t-memory"]["status"] == "crashed"
+    # 249 solves, of which the worker had sent 200 (every 100 steps) before it was stopped
+    # or died; an exception inside the worker hands over all of them
+    expected = {"t-hang-late": 200, "t-abort-late": 200, "t-memory": 4}
+    rows = (out / "solves.csv").read_text().splitlines()
+    for solver, solves in expected.items():
+        case = cases[solver]
+        assert case["laps"] == [] and case["unfinished_lap_solves"] == solves
+        assert case["solves"]["count"] == solves and case["solves"]["failed"] == 0
+        mine = [r for r in rows[1:] if r.split(",")[2] == solver]
+        assert len(mine) == solves and all(r.split(",")[6] == "1" for r in mine)
 
 
 @pytest.mark.parametrize(("solver", "reason"), [
