@@ -251,8 +251,9 @@ def _line(key: str, e: dict[str, Any]) -> str:
         return "-" if x is None else format(x, spec)
 
     text = (f"{key}: {e['success_rate']:.1%} solved within tolerance, call median "
-            f"{fmt(e['call_ms']['median'], '.3f')} ms (p99 {fmt(e['call_ms']['p99'], '.3f')}; "
-            f"best of {e['repeats']} repeats {fmt(e['best_call_ms']['median'], '.3f')}), "
+            f"{fmt(e['call_ms']['median'], '.3f')} ms (p99 {fmt(e['call_ms']['p99'], '.3f')}"
+            + (f"; best of {e['repeats']} repeats {fmt(e['best_call_ms']['median'], '.3f')}"
+               if e["repeats"] > 1 else "") + "), "
             f"objective error median {fmt(e['objective_error']['median'], '.1e')}, "
             f"|u0 - u0_ref| max {fmt(e['u0_error']['max'], '.2e')}")
     return text + (f"; warning: {e['warning']}" if e["warning"] else "")
