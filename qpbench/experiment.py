@@ -126,19 +126,25 @@ class _Streaming:
     """
 
     def __init__(self, controller: RecedingController,
-                 on_rows: Callable[[list[tuple]], None] | None) -> None:
+                 on_rows: Callable[[list[tuple]], None]) -> None:
         self.controller, self.on_rows, self.sent = controller, on_rows, 0
-        self.records = controller.records
+        self.records = controller.records  # the same list, read every step
 
     def reset(self) -> None:
         self.controller.reset()
 
     def control(self, x: np.ndarray) -> np.ndarray:
         u = self.controller.control(x)
-        if self.on_rows is not None and len(self.records) - self.sent >= ROW_CHUNK:
+        if len(self.records) - self.sent >= ROW_CHUNK:
             self.on_rows(self.records[self.sent:])
             self.sent = len(self.records)
         return u
+
+
+def _flown(controller: RecedingController,
+           on_rows: Callable[[list[tuple]], None] | None) -> RecedingController | _Streaming:
+    """The controller a lap flies: streamed when someone takes the rows, else as it is."""
+    return controller if on_rows is None else _Streaming(controller, on_rows)
 
 
 def run_case(
@@ -164,7 +170,7 @@ def fly_case(
     """
     laps: list[Lap] = []
     recorders: list[TraceRecorder] = []
-    flying: list[_Streaming] = []
+    flying: list[RecedingController | _Streaming] = []
     status, error = "ok", None
     try:
         for lap in _fly(world, case, options, recorders, flying, on_rows):
@@ -206,12 +212,13 @@ def case_settings(case: Case, options: RunOptions) -> dict[str, Any] | None:
         return None  # not installed or unknown: the case's status says so
     settings = cls.effective_settings(case.profile or "default",
                                       options.settings.get(case.solver, {}))
-    return json.loads(json.dumps(settings, default=str))
+    return json.loads(json.dumps(settings, default=str))  # plain JSON values, whatever was set
 
 
 def _fly(  # type: ignore[no-untyped-def]
     world: World, case: Case, options: RunOptions, recorders: list[TraceRecorder],
-    flying: list[_Streaming], on_rows: Callable[[list[tuple]], None] | None,
+    flying: list[RecedingController | _Streaming],
+    on_rows: Callable[[list[tuple]], None] | None,
 ):
     """Yield (lap result, solve records) for each lap of the case.
 
@@ -232,7 +239,7 @@ def _fly(  # type: ignore[no-untyped-def]
     if case.controller == "mpc":
         params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
         controller = RecedingController(params, backend, recorder=recorder)
-        flying.append(_Streaming(controller, on_rows))
+        flying.append(_flown(controller, on_rows))
         yield fly_lap(world.model, world.waypoints, flying[-1], limits=options.limits), \
             controller.records
         return
@@ -243,7 +250,7 @@ def _fly(  # type: ignore[no-untyped-def]
                                     margin=form.margin)
         controller = RecedingController(LMPCParameters(formulation, safe_set), backend,  # type: ignore[arg-type]
                                         recorder=recorder)
-        flying.append(_Streaming(controller, on_rows))
+        flying.append(_flown(controller, on_rows))
         previous = fly_lap(world.model, world.waypoints, flying[-1], extra_steps=extra,
                            limits=options.limits)
         yield previous, controller.records

@@ -132,9 +132,7 @@ def _summary(rows: list[tuple], repeats: int) -> dict[str, Any]:
     medians = [float(np.median(data["call_ns"][later & (data["repeat"] == i)]) / 1e6)
                for i in range(repeats)] if later.any() else []
     spread = (max(medians) / min(medians) - 1.0) if medians and min(medians) > 0 else 0.0
-    steps = data["step"][later].astype(int)
-    best = np.full(int(steps.max(initial=0)) + 1, np.inf)
-    np.minimum.at(best, steps, data["call_ns"][later] / 1e6)
+    best = _fastest(data["step"][later], data["call_ns"][later] / 1e6)
     iterations = data["iterations"].copy()
     iterations[iterations < 0] = np.nan
     ok = data["ok"].astype(bool)
@@ -220,13 +218,19 @@ def run_replay(
     return 0
 
 
+def _fastest(steps: np.ndarray, call_ms: np.ndarray, qps: int | None = None) -> np.ndarray:
+    """Per QP (step), the fastest of its calls over the repeats; inf for a QP with none."""
+    size = qps if qps is not None else int(steps.max(initial=-1)) + 1
+    best = np.full(size, np.inf)
+    np.minimum.at(best, steps.astype(int), call_ms)
+    return best
+
+
 def _best_times(rows: list[tuple], qps: int) -> np.ndarray:
     """Per QP, the fastest successful call over the repeats (inf when none succeeded)."""
-    best = np.full(qps, np.inf)
-    for r in rows:
-        if r[3]:
-            best[r[0]] = min(best[r[0]], r[8] / 1e6)
-    return best
+    ok = [r for r in rows if r[3]]
+    return _fastest(np.array([r[0] for r in ok], dtype=int),
+                    np.array([r[8] / 1e6 for r in ok], dtype=float), qps)
 
 
 TAUS = np.array([1.0, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, 100.0])
