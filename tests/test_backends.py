@@ -432,3 +432,24 @@ def test_proxsuite_hot_starts_from_its_previous_result_unless_told_otherwise():
     assert seen[True] == [guess.NO_INITIAL_GUESS] * 2
     with pytest.raises(ConfigError, match="unknown initial_guess 'SOMETIMES'"):
         make_backend("proxsuite", qp, settings={"initial_guess": "SOMETIMES"})
+
+
+@pytest.mark.skipif("proxsuite" not in INSTALLED, reason="proxsuite is not installed")
+def test_proxsuite_hot_does_not_start_from_a_failed_result():
+    import proxsuite
+
+    guess = proxsuite.proxqp.InitialGuess
+    P, steps, rows = mixed_problem()
+    qp = small_qp(P, steps, rows)
+    hint = WarmStart(np.zeros(qp.n), np.zeros(qp.m))
+    backend = make_backend("proxsuite", qp, mode="hot", settings={"max_iter": 1})
+    statuses, used = [], []
+    for i, step in enumerate([*steps, *steps]):
+        if i == 1:
+            backend._solver.settings.max_iter = 10_000  # the first solve ran out, the rest not
+        update = to_update(qp, step)
+        qp.apply(update)
+        statuses.append(backend.solve(update, hint).status)
+        used.append(backend._solver.settings.initial_guess)
+    assert statuses == [Status.MAX_ITER] + [Status.SOLVED] * (len(used) - 1)
+    assert used[:3] == [guess.WARM_START, guess.WARM_START, guess.WARM_START_WITH_PREVIOUS_RESULT]

@@ -8,7 +8,10 @@ Modes: ``cold`` sets up and solves from ProxQP's own initial guess (the equality
 constrained one); ``warm`` sets up and starts from the hint (primal and duals); ``hot``
 keeps one workspace, ``update``\ s its values (the preconditioner is kept, ProxQP's
 default) and starts from its own previous result (``WARM_START_WITH_PREVIOUS_RESULT``,
-ProxQP's way for a sequence of close problems), not from the harness's shifted hint.
+ProxQP's way for a sequence of close problems), not from the harness's shifted hint,
+unless that result was not solved: a start from a failed result carries its error into
+every following solve, so after a failure hot starts from the hint (or, without one, from
+ProxQP's cold guess) until a solve succeeds again.
 Measured on the first 400 QPs of the MPC lap (PIQP's hints, ``safe`` constraints), a hot
 start from the hint made ProxQP about 100 times slower than its previous result (median
 60 ms against 0.54 ms, p99 126 ms against 9.5 ms). A user's ``initial_guess`` setting
@@ -88,7 +91,8 @@ class ProxsuiteBackend(Backend):
                     qp.l[self._in_rows], qp.u[self._in_rows])
         self._solver = solver
         self._start: tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
-        self._ready_once = False
+        self._last_solved = False
+        """Whether the last solve succeeded (hot mode then starts the next one from it)."""
 
     def _update(self, update: QPUpdate) -> None:
         qp = self.qp
@@ -99,17 +103,22 @@ class ProxsuiteBackend(Backend):
         self._start = None
 
     def _warm_start(self, hint: WarmStart) -> None:
-        if self.mode == "hot" and self._ready_once:
+        if self._from_previous:
             return  # its previous result is the better start (module docstring)
         y = None if hint.y is None else hint.y[self._eq_rows]
         z = None if hint.y is None else hint.y[self._in_rows]
         self._start = (hint.x, y, z)
 
+    @property
+    def _from_previous(self) -> bool:
+        """Whether hot mode starts from the workspace's previous (solved) result."""
+        return self.mode == "hot" and self._last_solved
+
     def _solve(self) -> SolveResult:
         solver, guess = self._solver, proxqp.InitialGuess
         if self._own_guess:
             pass  # the user's initial_guess, as set up
-        elif self.mode == "hot" and self._ready_once:
+        elif self._from_previous:
             solver.settings.initial_guess = guess.WARM_START_WITH_PREVIOUS_RESULT
         elif self._start is not None:
             solver.settings.initial_guess = guess.WARM_START
@@ -120,9 +129,9 @@ class ProxsuiteBackend(Backend):
         else:
             _, ns = timed(solver.solve)
         self._start = None
-        self._ready_once = True
         result, info = solver.results, solver.results.info
         status = _STATUS.get(str(info.status).split(".")[-1], Status.ERROR)
+        self._last_solved = status is Status.SOLVED
         x = y = None
         if status in (Status.SOLVED, Status.MAX_ITER):
             x = np.array(result.x)
