@@ -9,9 +9,13 @@ plant would receive. With the paper's LMPC costs (Q = R = 0) the minimiser is no
 unique: two exact solvers may return different inputs with equal objectives, so the
 first-input error bounds how different the applied inputs are, not how wrong they are.
 
-A sequence is replayed ``repeats`` times. The first solve of each repeat (a setup in
-``hot`` mode) is kept apart from the time statistics; when the medians of the repeats
-differ by more than 5 %, the result carries a warning.
+A sequence is replayed ``repeats`` times, interleaved: every combination of solver, mode
+and profile makes its first pass before any makes its second, so that a slow spell of a
+shared machine falls on all of them rather than on one. Each pass starts from a fresh
+backend. The first solve of each pass (a setup in ``hot`` mode) is kept apart from the
+time statistics; when the medians of the repeats differ by more than 5 %, the result
+carries a warning. ``best_call_ms`` takes each QP's fastest call over the repeats, the
+figure least moved by the machine.
 """
 
 from __future__ import annotations
@@ -88,23 +92,32 @@ def replay(
     trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
     settings: dict[str, Any] | None = None, repeats: int = 2,
 ) -> tuple[list[tuple], dict[str, Any]]:
-    """Replay ``trace`` with one backend; return its rows and their summary."""
+    """Replay ``trace`` with one backend ``repeats`` times; return its rows and summary."""
     rows: list[tuple] = []
     for repeat in range(repeats):
-        backend = make_backend(solver, trace.qp(), mode=mode, profile=profile,
-                               settings=settings)
-        checker, tol = ResidualChecker(backend.qp), backend.accept_tolerance
-        for k in range(len(trace)):
-            update = trace.update(k)
-            backend.qp.apply(update)
-            t0 = time.perf_counter_ns()
-            try:
-                result = backend.solve(update, trace.hint(k))
-            except Exception as exc:  # a crash is one failed solve
-                result = SolveResult(Status.ERROR, None, None, 0, message=str(exc))
-            call_ns = time.perf_counter_ns() - t0
-            rows.append(_row(trace, ref, checker, tol, k, repeat, result, call_ns))
+        rows.extend(replay_pass(trace, ref, solver, mode, profile, settings, repeat))
     return rows, _summary(rows, repeats)
+
+
+def replay_pass(
+    trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
+    settings: dict[str, Any] | None, repeat: int,
+) -> list[tuple]:
+    """Solve every QP of ``trace`` once with a fresh backend; rows of :data:`ROW_FIELDS`."""
+    backend = make_backend(solver, trace.qp(), mode=mode, profile=profile, settings=settings)
+    checker, tol = ResidualChecker(backend.qp), backend.accept_tolerance
+    rows = []
+    for k in range(len(trace)):
+        update = trace.update(k)
+        backend.qp.apply(update)
+        t0 = time.perf_counter_ns()
+        try:
+            result = backend.solve(update, trace.hint(k))
+        except Exception as exc:  # a crash is one failed solve
+            result = SolveResult(Status.ERROR, None, None, 0, message=str(exc))
+        call_ns = time.perf_counter_ns() - t0
+        rows.append(_row(trace, ref, checker, tol, k, repeat, result, call_ns))
+    return rows
 
 
 def _row(trace: Trace, ref: Reference, checker: ResidualChecker, tol: float, k: int,
@@ -195,25 +208,28 @@ def run_replay(
     with threadpool_limits(limits=1):
         ref = reference(trace)
         meta["reference_solver"] = ref.solver
-        entries: list[dict[str, Any]] = []
-        rows: list[tuple] = []
-        call_times: dict[str, np.ndarray] = {}
-        for solver, mode, profile in itertools.product(solvers, modes, profiles):
-            key = f"{solver}/{mode}/{profile}"
-            try:
-                got, entry = replay(trace, ref, solver, mode, profile, settings.get(solver),
-                                    repeats)
-            except Unsupported as exc:
-                entries.append({"id": key, "status": "unsupported", "error": str(exc)})
-                _write(out, meta, entries, rows, call_times)
-                say(f"{key}: unsupported ({exc})")
-                continue
-            entries.append({"id": key, "solver": solver, "mode": mode, "profile": profile,
-                            "status": "ok", **entry})
-            rows.extend((key, *r) for r in got)
-            call_times[key] = _best_times(got, len(trace))
-            _write(out, meta, entries, rows, call_times)
-            say(_line(key, entry))
+        combos = [f"{s}/{m}/{p}" for s, m, p in itertools.product(solvers, modes, profiles)]
+        entries: dict[str, dict[str, Any]] = {}
+        rows: dict[str, list[tuple]] = {key: [] for key in combos}
+        for repeat in range(repeats):  # interleaved: every combination once per repeat
+            for key in combos:
+                if entries.get(key, {}).get("status") == "unsupported":
+                    continue
+                solver, mode, profile = key.split("/")
+                try:
+                    got = replay_pass(trace, ref, solver, mode, profile, settings.get(solver),
+                                      repeat)
+                except Unsupported as exc:
+                    entries[key] = {"id": key, "status": "unsupported", "error": str(exc)}
+                    say(f"{key}: unsupported ({exc})")
+                else:
+                    rows[key].extend(got)
+                    entries[key] = {"id": key, "solver": solver, "mode": mode,
+                                    "profile": profile, "status": "ok",
+                                    **_summary(rows[key], repeat + 1)}
+                    if repeat == repeats - 1:
+                        say(_line(key, entries[key]))
+                _write(out, meta, combos, entries, rows, len(trace))
     say(f"wrote {out / 'replay.json'} and {out / 'replay.csv'}")
     return 0
 
@@ -237,16 +253,19 @@ TAUS = np.array([1.0, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, 100.0])
 """Ratios to the best time at which the performance profiles are evaluated."""
 
 
-def _write(out: Path, meta: dict[str, Any], entries: list[dict[str, Any]], rows: list[tuple],
-           call_times: dict[str, np.ndarray]) -> None:
-    doc = {"format": REPLAY_FORMAT, "version": REPLAY_VERSION, "meta": meta, "entries": entries,
+def _write(out: Path, meta: dict[str, Any], combos: list[str],
+           entries: dict[str, dict[str, Any]], rows: dict[str, list[tuple]], qps: int) -> None:
+    done = [key for key in combos if key in entries]
+    call_times = {key: _best_times(rows[key], qps) for key in done if rows[key]}
+    doc = {"format": REPLAY_FORMAT, "version": REPLAY_VERSION, "meta": meta,
+           "entries": [entries[key] for key in done],
            "performance_profile": {"tau": TAUS.tolist(),
                                    "share": performance_profile(call_times, TAUS)}}
     atomic_write(out / "replay.json", json.dumps(doc, indent=1, default=json_default).encode())
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(("id", *ROW_FIELDS))
-    writer.writerows(rows)
+    writer.writerows((key, *r) for key in done for r in rows[key])
     atomic_write(out / "replay.csv", buf.getvalue().encode())
 
 

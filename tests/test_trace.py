@@ -85,6 +85,28 @@ def test_replay_repeats_the_closed_loop_solves(recorded):
     assert best["max"] <= summary["call_ms"]["max"]
 
 
+def test_replay_interleaves_the_repeats_of_every_combination(recorded, tmp_path, monkeypatch):
+    import qpbench.replay as replay_module
+
+    order = []
+    real = replay_module.replay_pass
+
+    def logged(trace, ref, solver, mode, profile, settings, repeat):
+        order.append((solver, mode, repeat))
+        return real(trace, ref, solver, mode, profile, settings, repeat)
+
+    monkeypatch.setattr(replay_module, "replay_pass", logged)
+    assert main(["replay", str(recorded[0]), "--solvers", "piqp,osqp", "--modes", "cold,hot",
+                 "--repeats", "2", "--out", str(tmp_path)]) == 0
+    combos = [("piqp", "cold"), ("piqp", "hot"), ("osqp", "cold"), ("osqp", "hot")]
+    assert order == [(*c, r) for r in range(2) for c in combos]
+    doc = json.loads((tmp_path / "replay.json").read_text())
+    assert [e["id"] for e in doc["entries"]] == [f"{s}/{m}/default" for s, m in combos]
+    assert all(e["repeats"] == 2 and e["solves"] == 2 * STEPS for e in doc["entries"])
+    lines = (tmp_path / "replay.csv").read_text().splitlines()
+    assert len(lines) == 1 + 4 * 2 * STEPS
+
+
 def test_replay_judges_other_solvers_against_the_reference(recorded):
     trace = load_trace(recorded[0])
     ref = reference(trace)
