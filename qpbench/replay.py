@@ -208,14 +208,14 @@ def run_replay(
     with threadpool_limits(limits=1):
         ref = reference(trace)
         meta["reference_solver"] = ref.solver
-        combos = [f"{s}/{m}/{p}" for s, m, p in itertools.product(solvers, modes, profiles)]
+        combos = list(itertools.product(solvers, modes, profiles))
+        keys = [f"{solver}/{mode}/{profile}" for solver, mode, profile in combos]
         entries: dict[str, dict[str, Any]] = {}
-        rows: dict[str, list[tuple]] = {key: [] for key in combos}
+        rows: dict[str, list[tuple]] = {key: [] for key in keys}
         for repeat in range(repeats):  # interleaved: every combination once per repeat
-            for key in combos:
+            for key, (solver, mode, profile) in zip(keys, combos):
                 if entries.get(key, {}).get("status") == "unsupported":
                     continue
-                solver, mode, profile = key.split("/")
                 try:
                     got = replay_pass(trace, ref, solver, mode, profile, settings.get(solver),
                                       repeat)
@@ -229,7 +229,7 @@ def run_replay(
                                     **_summary(rows[key], repeat + 1)}
                     if repeat == repeats - 1:
                         say(_line(key, entries[key]))
-                _write(out, meta, combos, entries, rows, len(trace))
+                _write(out, meta, keys, entries, rows, len(trace))
     say(f"wrote {out / 'replay.json'} and {out / 'replay.csv'}")
     return 0
 
@@ -253,9 +253,9 @@ TAUS = np.array([1.0, 1.25, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, 100.0])
 """Ratios to the best time at which the performance profiles are evaluated."""
 
 
-def _write(out: Path, meta: dict[str, Any], combos: list[str],
+def _write(out: Path, meta: dict[str, Any], keys: list[str],
            entries: dict[str, dict[str, Any]], rows: dict[str, list[tuple]], qps: int) -> None:
-    done = [key for key in combos if key in entries]
+    done = [key for key in keys if key in entries]
     call_times = {key: _best_times(rows[key], qps) for key in done if rows[key]}
     doc = {"format": REPLAY_FORMAT, "version": REPLAY_VERSION, "meta": meta,
            "entries": [entries[key] for key in done],
