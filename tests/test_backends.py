@@ -410,23 +410,38 @@ def test_a_solver_without_duals_is_judged_on_its_primal_residual(world):
     assert record["ok"] and np.isnan(record["dual_residual"]) and np.isnan(record["duality_gap"])
 
 
-@pytest.mark.skipif("proxsuite" not in INSTALLED, reason="proxsuite is not installed")
+needs_proxsuite = pytest.mark.skipif("proxsuite" not in INSTALLED,
+                                     reason="proxsuite is not installed")
+
+
+def proxsuite_hot_run(settings, solves, before_solve=lambda i, backend: None):
+    """Solve ``solves`` steps of the mixed problem hot, all from a zero hint.
+
+    Returns the QP, the statuses and the initial guess ProxQP was told to use each time.
+    """
+    P, steps, rows = mixed_problem()
+    qp = small_qp(P, steps, rows)
+    hint = WarmStart(np.zeros(qp.n), np.zeros(qp.m))
+    backend = make_backend("proxsuite", qp, mode="hot", settings=settings)
+    statuses, used = [], []
+    for i in range(solves):
+        before_solve(i, backend)
+        update = to_update(qp, steps[i % len(steps)])
+        qp.apply(update)
+        statuses.append(backend.solve(update, hint).status)
+        used.append(backend._solver.settings.initial_guess)
+    return qp, statuses, used
+
+
+@needs_proxsuite
 def test_proxsuite_hot_starts_from_its_previous_result_unless_told_otherwise():
     import proxsuite
 
     guess = proxsuite.proxqp.InitialGuess
-    P, steps, rows = mixed_problem()
-    qp = small_qp(P, steps, rows)
-    hint = WarmStart(np.zeros(qp.n), np.zeros(qp.m))
     seen = {}
     for settings in ({}, {"initial_guess": "NO_INITIAL_GUESS"}):
-        backend = make_backend("proxsuite", qp, mode="hot", settings=settings)
-        used = []
-        for step in steps:
-            update = to_update(qp, step)
-            qp.apply(update)
-            assert backend.solve(update, hint).status is Status.SOLVED
-            used.append(backend._solver.settings.initial_guess)
+        qp, statuses, used = proxsuite_hot_run(settings, 2)
+        assert statuses == [Status.SOLVED] * 2
         seen[bool(settings)] = used
     assert seen[False] == [guess.WARM_START, guess.WARM_START_WITH_PREVIOUS_RESULT]
     assert seen[True] == [guess.NO_INITIAL_GUESS] * 2
@@ -434,22 +449,16 @@ def test_proxsuite_hot_starts_from_its_previous_result_unless_told_otherwise():
         make_backend("proxsuite", qp, settings={"initial_guess": "SOMETIMES"})
 
 
-@pytest.mark.skipif("proxsuite" not in INSTALLED, reason="proxsuite is not installed")
+@needs_proxsuite
 def test_proxsuite_hot_does_not_start_from_a_failed_result():
     import proxsuite
 
     guess = proxsuite.proxqp.InitialGuess
-    P, steps, rows = mixed_problem()
-    qp = small_qp(P, steps, rows)
-    hint = WarmStart(np.zeros(qp.n), np.zeros(qp.m))
-    backend = make_backend("proxsuite", qp, mode="hot", settings={"max_iter": 1})
-    statuses, used = [], []
-    for i, step in enumerate([*steps, *steps]):
+
+    def lift_cap(i, backend):
         if i == 1:
             backend._solver.settings.max_iter = 10_000  # the first solve ran out, the rest not
-        update = to_update(qp, step)
-        qp.apply(update)
-        statuses.append(backend.solve(update, hint).status)
-        used.append(backend._solver.settings.initial_guess)
+
+    _, statuses, used = proxsuite_hot_run({"max_iter": 1}, 4, lift_cap)
     assert statuses == [Status.MAX_ITER] + [Status.SOLVED] * (len(used) - 1)
     assert used[:3] == [guess.WARM_START, guess.WARM_START, guess.WARM_START_WITH_PREVIOUS_RESULT]
