@@ -24,7 +24,7 @@ from qpbench.drone import DT, INPUT_BOUND
 from qpbench.errors import QPBenchError, Unsupported
 from qpbench.sim import LapLimits, LapResult, fly_lap
 from qpbench.solvers import backend_class, make_backend
-from qpbench.stats import GEOMEAN_SHIFT_MS, summary
+from qpbench.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
 from qpbench.trace import TraceRecorder
 from qpbench.world import ConstraintForm, World
 
@@ -240,8 +240,9 @@ def _fly(  # type: ignore[no-untyped-def]
         params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
         controller = RecedingController(params, backend, recorder=recorder)
         flying.append(_flown(controller, on_rows))
-        yield fly_lap(world.model, world.waypoints, flying[-1], limits=options.limits), \
-            controller.records
+        with collector_paused():
+            lap = fly_lap(world.model, world.waypoints, flying[-1], limits=options.limits)
+        yield lap, controller.records
         return
     previous = world.lqr_lap
     extra = world.K + world.N
@@ -251,8 +252,9 @@ def _fly(  # type: ignore[no-untyped-def]
         controller = RecedingController(LMPCParameters(formulation, safe_set), backend,  # type: ignore[arg-type]
                                         recorder=recorder)
         flying.append(_flown(controller, on_rows))
-        previous = fly_lap(world.model, world.waypoints, flying[-1], extra_steps=extra,
-                           limits=options.limits)
+        with collector_paused():
+            previous = fly_lap(world.model, world.waypoints, flying[-1], extra_steps=extra,
+                               limits=options.limits)
         yield previous, controller.records
 
 

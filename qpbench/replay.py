@@ -12,10 +12,10 @@ first-input error bounds how different the applied inputs are, not how wrong the
 A sequence is replayed ``repeats`` times, interleaved: every combination of solver, mode
 and profile makes its first pass before any makes its second, so that a slow spell of a
 shared machine falls on all of them rather than on one. Each pass starts from a fresh
-backend. The first solve of each pass (a setup in ``hot`` mode) is kept apart from the
-time statistics; when the medians of the repeats differ by more than 5 %, the result
-carries a warning. ``best_call_ms`` takes each QP's fastest call over the repeats, the
-figure least moved by the machine.
+backend, with Python's cyclic garbage collector paused. The first solve of each pass (a
+setup in ``hot`` mode) is kept apart from the time statistics; when the medians of the
+repeats differ by more than 5 %, the result carries a warning. ``best_call_ms`` takes
+each QP's fastest call over the repeats, the figure least moved by the machine.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from qpbench.errors import QPBenchError, SolverNotAvailable, Unsupported
 from qpbench.metrics import ResidualChecker
 from qpbench.results import atomic_write, json_default, metadata
 from qpbench.solvers import SolveResult, Status, backend_class, make_backend
-from qpbench.stats import GEOMEAN_SHIFT_MS, summary
+from qpbench.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
 from qpbench.trace import Trace, load_trace
 
 REPLAY_FORMAT, REPLAY_VERSION = "qpbench-replay", 1
@@ -107,16 +107,17 @@ def replay_pass(
     backend = make_backend(solver, trace.qp(), mode=mode, profile=profile, settings=settings)
     checker, tol = ResidualChecker(backend.qp), backend.accept_tolerance
     rows = []
-    for k in range(len(trace)):
-        update = trace.update(k)
-        backend.qp.apply(update)
-        t0 = time.perf_counter_ns()
-        try:
-            result = backend.solve(update, trace.hint(k))
-        except Exception as exc:  # a crash is one failed solve
-            result = SolveResult(Status.ERROR, None, None, 0, message=str(exc))
-        call_ns = time.perf_counter_ns() - t0
-        rows.append(_row(trace, ref, checker, tol, k, repeat, result, call_ns))
+    with collector_paused():
+        for k in range(len(trace)):
+            update = trace.update(k)
+            backend.qp.apply(update)
+            t0 = time.perf_counter_ns()
+            try:
+                result = backend.solve(update, trace.hint(k))
+            except Exception as exc:  # a crash is one failed solve
+                result = SolveResult(Status.ERROR, None, None, 0, message=str(exc))
+            call_ns = time.perf_counter_ns() - t0
+            rows.append(_row(trace, ref, checker, tol, k, repeat, result, call_ns))
     return rows
 
 

@@ -9,10 +9,32 @@ seconds-long solves; here solves take 0.1 to 100 ms, so the shift is 0.1 ms
 
 from __future__ import annotations
 
+import gc
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 
 GEOMEAN_SHIFT_MS = 0.1
 """Shift of the shifted geometric mean of times in milliseconds."""
+
+
+@contextmanager
+def collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off inside the block, and run once after it.
+
+    Reference counting still frees what the block drops; only cycles wait. A collection
+    landing inside a timed call would otherwise add its pause to whichever solve it hit
+    (``timeit`` turns the collector off for the same reason).
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+        gc.collect()
 
 
 def shifted_geomean(values: np.ndarray, shift: float) -> float:

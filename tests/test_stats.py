@@ -1,7 +1,9 @@
+import gc
+
 import numpy as np
 import pytest
 
-from qpbench.stats import shifted_geomean, summary
+from qpbench.stats import collector_paused, shifted_geomean, summary
 
 
 def test_shifted_geomean_between_geometric_and_arithmetic():
@@ -25,3 +27,20 @@ def test_summary_leaves_out_missing_values():
     empty = summary(np.array([np.nan]), shift=0.1)
     assert empty["n"] == 0 and empty["geomean"] is None and empty["median"] is None
     assert "geomean" not in summary(np.array([1.0]))
+
+
+def test_collector_is_paused_inside_the_block_and_restored_after():
+    assert gc.isenabled()
+    with collector_paused():
+        assert not gc.isenabled()
+    assert gc.isenabled()
+    with pytest.raises(RuntimeError), collector_paused():
+        raise RuntimeError("inside")
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with collector_paused():
+            pass
+        assert not gc.isenabled()  # a caller that had it off keeps it off
+    finally:
+        gc.enable()

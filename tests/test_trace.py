@@ -107,6 +107,33 @@ def test_replay_interleaves_the_repeats_of_every_combination(recorded, tmp_path,
     assert len(lines) == 1 + 4 * 2 * STEPS
 
 
+def test_replay_times_its_solves_with_the_garbage_collector_paused(recorded, monkeypatch):
+    import gc
+
+    import qpbench.replay as replay_module
+
+    seen = []
+    real = replay_module.make_backend
+
+    def watched(*args, **kwargs):
+        backend = real(*args, **kwargs)
+        solve = backend.solve
+
+        def solve_watched(update, hint):
+            seen.append(gc.isenabled())
+            return solve(update, hint)
+
+        backend.solve = solve_watched
+        return backend
+
+    trace = load_trace(recorded[0])
+    ref = reference(trace)
+    monkeypatch.setattr(replay_module, "make_backend", watched)
+    replay(trace, ref, "piqp", "hot", "default", repeats=1)
+    assert seen == [False] * STEPS
+    assert gc.isenabled()
+
+
 def test_replay_judges_other_solvers_against_the_reference(recorded):
     trace = load_trace(recorded[0])
     ref = reference(trace)
