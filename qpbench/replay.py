@@ -10,8 +10,9 @@ unique: two exact solvers may return different inputs with equal objectives, so 
 first-input error bounds how different the applied inputs are, not how wrong they are.
 
 A sequence is replayed ``repeats`` times, interleaved: every combination of solver, mode
-and profile makes its first pass before any makes its second, so that a slow spell of a
-shared machine falls on all of them rather than on one. Each pass starts from a fresh
+and profile makes its first pass before any makes its second, and within a repeat they
+take turns every :data:`CHUNK` QPs (each keeping its own backend), so that a slow spell of
+a shared machine falls on all of them rather than on one. Each pass starts from a fresh
 backend, with Python's cyclic garbage collector paused. The first solve of each pass (a
 setup in ``hot`` mode) is kept apart from the time statistics; when the medians of the
 repeats differ by more than 5 %, the result carries a warning. ``best_call_ms`` takes
@@ -43,6 +44,10 @@ from qpbench.trace import Trace, load_trace
 
 REPLAY_FORMAT, REPLAY_VERSION = "qpbench-replay", 1
 REFERENCE_SOLVERS = ("piqp", "clarabel")
+CHUNK = 50
+"""QPs one combination solves before the next takes its turn, within a repeat."""
+WRITE_EVERY_S = 60.0
+"""How often a long replay rewrites its files with what it has so far."""
 REPEAT_SPREAD = 0.05
 """Largest relative spread of the repeats' medians before the result warns."""
 ROW_FIELDS = ("step", "repeat", "status", "ok", "iterations", "setup_ns", "update_ns",
@@ -99,16 +104,22 @@ def replay(
     return rows, _summary(rows, repeats)
 
 
-def replay_pass(
-    trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
-    settings: dict[str, Any] | None, repeat: int,
-) -> list[tuple]:
-    """Solve every QP of ``trace`` once with a fresh backend; rows of :data:`ROW_FIELDS`."""
-    backend = make_backend(solver, trace.qp(), mode=mode, profile=profile, settings=settings)
-    checker, tol = ResidualChecker(backend.qp), backend.accept_tolerance
-    rows = []
-    with collector_paused():
-        for k in range(len(trace)):
+class ReplayPass:
+    """One pass of one combination over a trace, from a fresh backend, solved in chunks."""
+
+    def __init__(
+        self, trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
+        settings: dict[str, Any] | None, repeat: int,
+    ) -> None:
+        self.trace, self.ref, self.repeat = trace, ref, repeat
+        self.backend = make_backend(solver, trace.qp(), mode=mode, profile=profile,
+                                    settings=settings)
+        self.checker, self.tol = ResidualChecker(self.backend.qp), self.backend.accept_tolerance
+
+    def solve(self, steps: range) -> list[tuple]:
+        """Solve the QPs ``steps`` (the next ones of the pass); rows of :data:`ROW_FIELDS`."""
+        trace, backend, rows = self.trace, self.backend, []
+        for k in steps:
             update = trace.update(k)
             backend.qp.apply(update)
             t0 = time.perf_counter_ns()
@@ -117,8 +128,19 @@ def replay_pass(
             except Exception as exc:  # a crash is one failed solve
                 result = SolveResult(Status.ERROR, None, None, 0, message=str(exc))
             call_ns = time.perf_counter_ns() - t0
-            rows.append(_row(trace, ref, checker, tol, k, repeat, result, call_ns))
-    return rows
+            rows.append(_row(trace, self.ref, self.checker, self.tol, k, self.repeat, result,
+                             call_ns))
+        return rows
+
+
+def replay_pass(
+    trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
+    settings: dict[str, Any] | None, repeat: int,
+) -> list[tuple]:
+    """Solve every QP of ``trace`` once with a fresh backend; rows of :data:`ROW_FIELDS`."""
+    with collector_paused():
+        return ReplayPass(trace, ref, solver, mode, profile, settings, repeat).solve(
+            range(len(trace)))
 
 
 def _row(trace: Trace, ref: Reference, checker: ResidualChecker, tol: float, k: int,
@@ -195,7 +217,7 @@ def run_replay(
     profiles: list[str], settings: dict[str, dict[str, Any]], repeats: int,
     say: Callable[[str], None],
 ) -> int:
-    """``qpbench replay``: every combination, written as each one finishes; ``say`` reports."""
+    """``qpbench replay``: every combination, written as it goes; ``say`` reports."""
     trace = load_trace(trace_path)
     versions = {name: backend_class(name).version() for name in solvers}
     for name, values in settings.items():
@@ -209,30 +231,63 @@ def run_replay(
     with threadpool_limits(limits=1):
         ref = reference(trace)
         meta["reference_solver"] = ref.solver
-        combos = list(itertools.product(solvers, modes, profiles))
-        keys = [f"{solver}/{mode}/{profile}" for solver, mode, profile in combos]
-        entries: dict[str, dict[str, Any]] = {}
-        rows: dict[str, list[tuple]] = {key: [] for key in keys}
+        run = _Replay(trace, ref, list(itertools.product(solvers, modes, profiles)), settings,
+                      out, meta)
         for repeat in range(repeats):  # interleaved: every combination once per repeat
-            for key, (solver, mode, profile) in zip(keys, combos):
-                if entries.get(key, {}).get("status") == "unsupported":
-                    continue
-                try:
-                    got = replay_pass(trace, ref, solver, mode, profile, settings.get(solver),
-                                      repeat)
-                except Unsupported as exc:
-                    entries[key] = {"id": key, "status": "unsupported", "error": str(exc)}
-                    say(f"{key}: unsupported ({exc})")
-                else:
-                    rows[key].extend(got)
-                    entries[key] = {"id": key, "solver": solver, "mode": mode,
-                                    "profile": profile, "status": "ok",
-                                    **_summary(rows[key], repeat + 1)}
-                    if repeat == repeats - 1:
-                        say(_line(key, entries[key]))
-                _write(out, meta, keys, entries, rows, len(trace))
+            passes = run.start(repeat, say)
+            run.take_turns(passes, repeat)
+            if repeat == repeats - 1:
+                for key in passes:
+                    say(_line(key, run.entries[key]))
     say(f"wrote {out / 'replay.json'} and {out / 'replay.csv'}")
     return 0
+
+
+class _Replay:
+    """The combinations of one ``qpbench replay``, their rows and entries, and its files."""
+
+    def __init__(self, trace: Trace, ref: Reference, combos: list[tuple[str, str, str]],
+                 settings: dict[str, dict[str, Any]], out: Path, meta: dict[str, Any]) -> None:
+        self.trace, self.ref, self.combos, self.settings = trace, ref, combos, settings
+        self.out, self.meta = out, meta
+        self.keys = [f"{solver}/{mode}/{profile}" for solver, mode, profile in combos]
+        self.entries: dict[str, dict[str, Any]] = {}
+        self.rows: dict[str, list[tuple]] = {key: [] for key in self.keys}
+
+    def start(self, repeat: int, say: Callable[[str], None]) -> dict[str, ReplayPass]:
+        """A fresh pass of every supported combination; the others are entered as such."""
+        passes = {}
+        for key, (solver, mode, profile) in zip(self.keys, self.combos):
+            if self.entries.get(key, {}).get("status") == "unsupported":
+                continue
+            try:
+                passes[key] = ReplayPass(self.trace, self.ref, solver, mode, profile,
+                                         self.settings.get(solver), repeat)
+            except Unsupported as exc:
+                self.entries[key] = {"id": key, "status": "unsupported", "error": str(exc)}
+                say(f"{key}: unsupported ({exc})")
+        return passes
+
+    def take_turns(self, passes: dict[str, ReplayPass], repeat: int) -> None:
+        """Run the passes :data:`CHUNK` QPs at a time each, in turn; write now and then."""
+        qps, written = len(self.trace), time.monotonic()
+        with collector_paused():
+            for start in range(0, qps, CHUNK):
+                for key, one in passes.items():
+                    self.rows[key].extend(one.solve(range(start, min(start + CHUNK, qps))))
+                if time.monotonic() - written > WRITE_EVERY_S:
+                    self.write(passes, repeat)
+                    written = time.monotonic()
+        self.write(passes, repeat)
+
+    def write(self, passes: dict[str, ReplayPass], repeat: int) -> None:
+        """Summarise the passes' rows so far and rewrite both files."""
+        for key, (solver, mode, profile) in zip(self.keys, self.combos):
+            if key in passes:
+                self.entries[key] = {"id": key, "solver": solver, "mode": mode,
+                                     "profile": profile, "status": "ok",
+                                     **_summary(self.rows[key], repeat + 1)}
+        _write(self.out, self.meta, self.keys, self.entries, self.rows, len(self.trace))
 
 
 def _fastest(steps: np.ndarray, call_ms: np.ndarray, qps: int | None = None) -> np.ndarray:

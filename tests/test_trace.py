@@ -89,22 +89,62 @@ def test_replay_interleaves_the_repeats_of_every_combination(recorded, tmp_path,
     import qpbench.replay as replay_module
 
     order = []
-    real = replay_module.replay_pass
+    real = replay_module.ReplayPass.solve
 
-    def logged(trace, ref, solver, mode, profile, settings, repeat):
-        order.append((solver, mode, repeat))
-        return real(trace, ref, solver, mode, profile, settings, repeat)
+    def logged(self, steps):
+        order.append((self.backend.name, self.backend.mode, self.repeat, steps.start))
+        return real(self, steps)
 
-    monkeypatch.setattr(replay_module, "replay_pass", logged)
+    monkeypatch.setattr(replay_module, "CHUNK", 10)
+    monkeypatch.setattr(replay_module.ReplayPass, "solve", logged)
     assert main(["replay", str(recorded[0]), "--solvers", "piqp,osqp", "--modes", "cold,hot",
                  "--repeats", "2", "--out", str(tmp_path)]) == 0
     combos = [("piqp", "cold"), ("piqp", "hot"), ("osqp", "cold"), ("osqp", "hot")]
-    assert order == [(*c, r) for r in range(2) for c in combos]
+    assert order == [(*c, r, start) for r in range(2) for start in (0, 10, 20) for c in combos]
     doc = json.loads((tmp_path / "replay.json").read_text())
     assert [e["id"] for e in doc["entries"]] == [f"{s}/{m}/default" for s, m in combos]
     assert all(e["repeats"] == 2 and e["solves"] == 2 * STEPS for e in doc["entries"])
     lines = (tmp_path / "replay.csv").read_text().splitlines()
     assert len(lines) == 1 + 4 * 2 * STEPS
+    steps = [int(line.split(",")[1]) for line in lines[1:1 + 2 * STEPS]]
+    assert steps == list(range(STEPS)) * 2  # each pass in order, whatever the turns
+
+
+def test_an_interrupted_replay_keeps_the_turns_it_finished(recorded, tmp_path, monkeypatch):
+    import qpbench.replay as replay_module
+
+    real = replay_module.ReplayPass.solve
+
+    def interrupted(self, steps):
+        if steps.start >= 20:
+            raise KeyboardInterrupt
+        return real(self, steps)
+
+    monkeypatch.setattr(replay_module, "CHUNK", 10)
+    monkeypatch.setattr(replay_module, "WRITE_EVERY_S", 0.0)
+    monkeypatch.setattr(replay_module.ReplayPass, "solve", interrupted)
+    assert main(["replay", str(recorded[0]), "--solvers", "piqp,osqp", "--modes", "hot",
+                 "--repeats", "1", "--out", str(tmp_path)]) != 0
+    doc = json.loads((tmp_path / "replay.json").read_text())
+    assert [(e["id"], e["solves"]) for e in doc["entries"]] == [
+        ("piqp/hot/default", 20), ("osqp/hot/default", 20)]
+
+
+def test_replay_passes_in_turns_solve_as_passes_in_one_go(recorded):
+    import qpbench.replay as replay_module
+
+    trace = load_trace(recorded[0])
+    ref = reference(trace)
+    whole = replay_module.replay_pass(trace, ref, "osqp", "hot", "default", None, 0)
+    a = replay_module.ReplayPass(trace, ref, "osqp", "hot", "default", None, 0)
+    b = replay_module.ReplayPass(trace, ref, "piqp", "hot", "default", None, 0)
+    turns = []
+    for start in range(0, STEPS, 7):
+        turns += a.solve(range(start, min(start + 7, STEPS)))
+        b.solve(range(start, min(start + 7, STEPS)))
+    fields = replay_module.ROW_FIELDS
+    same = [fields.index(f) for f in ("step", "status", "iterations", "objective", "u0_error")]
+    assert [[r[i] for i in same] for r in turns] == [[r[i] for i in same] for r in whole]
 
 
 def test_replay_times_its_solves_with_the_garbage_collector_paused(recorded, monkeypatch):
