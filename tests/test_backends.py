@@ -462,3 +462,34 @@ def test_proxsuite_hot_does_not_start_from_a_failed_result():
     _, statuses, used = proxsuite_hot_run({"max_iter": 1}, 4, lift_cap)
     assert statuses == [Status.MAX_ITER] + [Status.SOLVED] * (len(used) - 1)
     assert used[:3] == [guess.WARM_START, guess.WARM_START, guess.WARM_START_WITH_PREVIOUS_RESULT]
+
+
+class _UpdateSpy:
+    """Stands in for a ProxQP workspace and keeps the arguments of its ``update`` calls."""
+
+    def __init__(self, solver):
+        self._solver, self.updates = solver, []
+
+    def update(self, **kwargs):
+        self.updates.append(kwargs)
+        return self._solver.update(**kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+
+@needs_proxsuite
+@pytest.mark.parametrize("setting", [None, True, False])
+def test_proxsuite_update_rederives_the_preconditioner_as_set(setting):
+    spies = []
+
+    def spy(i, backend):
+        if i == 1:
+            backend._solver = _UpdateSpy(backend._solver)
+            spies.append(backend._solver)
+
+    settings = {} if setting is None else {"update_preconditioner": setting}
+    _, statuses, _ = proxsuite_hot_run(settings, 3, spy)
+    assert statuses == [Status.SOLVED] * 3
+    expected = bool(setting)  # ProxQP's own default keeps the preconditioner of the setup
+    assert [u["update_preconditioner"] for u in spies[0].updates] == [expected] * 2

@@ -6,12 +6,14 @@ bounds stay infinite). ``H`` is the stored upper triangle.
 
 Modes: ``cold`` sets up and solves from ProxQP's own initial guess (the equality-
 constrained one); ``warm`` sets up and starts from the hint (primal and duals); ``hot``
-keeps one workspace, ``update``\ s its values (the preconditioner is kept, ProxQP's
-default) and starts from its own previous result (``WARM_START_WITH_PREVIOUS_RESULT``,
-ProxQP's way for a sequence of close problems), not from the harness's shifted hint,
-unless that result was not solved: a start from a failed result carries its error into
-every following solve, so after a failure hot starts from the hint (or, without one, from
-ProxQP's cold guess) until a solve succeeds again.
+keeps one workspace, ``update``\ s its values (keeping the preconditioner of the setup,
+ProxQP's default, unless ``update_preconditioner`` is set: ProxQP has that setting but
+its ``update`` only reads the argument, so the backend passes it on) and starts from its
+own previous result (``WARM_START_WITH_PREVIOUS_RESULT``, ProxQP's way for a sequence of
+close problems), not from the harness's shifted hint, unless that result was not solved:
+a start from a failed result carries its error into every following solve, so after a
+failure hot starts from the hint (or, without one, from ProxQP's cold guess) until a
+solve succeeds again.
 Measured on the first 400 QPs of the MPC lap (PIQP's hints, ``safe`` constraints), a hot
 start from the hint made ProxQP about 100 times slower than its previous result (median
 60 ms against 0.54 ms, p99 126 ms against 9.5 ms). A user's ``initial_guess`` setting
@@ -98,8 +100,10 @@ class ProxsuiteBackend(Backend):
         qp = self.qp
         self._A.refresh(qp.A.data)
         self._C.refresh(qp.A.data)
-        self._solver.update(g=update.q, A=self._A.matrix, b=update.l[self._eq_rows],
-                            C=self._C.matrix, l=update.l[self._in_rows], u=update.u[self._in_rows])
+        solver = self._solver
+        solver.update(g=update.q, A=self._A.matrix, b=update.l[self._eq_rows],
+                      C=self._C.matrix, l=update.l[self._in_rows], u=update.u[self._in_rows],
+                      update_preconditioner=solver.settings.update_preconditioner)
         self._start = None
 
     def _warm_start(self, hint: WarmStart) -> None:
