@@ -192,7 +192,8 @@ def bare_proxsuite(trace: Trace, steps: int, settings: dict[str, Any]) -> Callab
         for k, (g, a, b, c, l, u) in enumerate(data):
             t0 = time.perf_counter_ns()
             if k:
-                solver.update(g=g, A=a, b=b, C=c, l=l, u=u)
+                solver.update(g=g, A=a, b=b, C=c, l=l, u=u,
+                              update_preconditioner=solver.settings.update_preconditioner)
                 solver.settings.initial_guess = guess.WARM_START_WITH_PREVIOUS_RESULT
                 solver.solve()
             elif first_hint is not None:  # as the backend: the hint starts the first solve
