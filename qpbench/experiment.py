@@ -234,15 +234,20 @@ def _fly(  # type: ignore[no-untyped-def]
         profile=case.profile or "default", settings=options.settings.get(case.solver or "", {}),
     )
     recorder = TraceRecorder(formulation.qp) if options.record else None
+
+    def fly(extra_steps: int = 0) -> LapResult:
+        """Fly the newest controller's lap, with no garbage collection inside a timed call."""
+        with collector_paused():
+            return fly_lap(world.model, world.waypoints, flying[-1], extra_steps=extra_steps,
+                           limits=options.limits)
+
     if recorder is not None:
         recorders.append(recorder)
     if case.controller == "mpc":
         params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
         controller = RecedingController(params, backend, recorder=recorder)
         flying.append(_flown(controller, on_rows))
-        with collector_paused():
-            lap = fly_lap(world.model, world.waypoints, flying[-1], limits=options.limits)
-        yield lap, controller.records
+        yield fly(), controller.records
         return
     previous = world.lqr_lap
     extra = world.K + world.N
@@ -252,9 +257,7 @@ def _fly(  # type: ignore[no-untyped-def]
         controller = RecedingController(LMPCParameters(formulation, safe_set), backend,  # type: ignore[arg-type]
                                         recorder=recorder)
         flying.append(_flown(controller, on_rows))
-        with collector_paused():
-            previous = fly_lap(world.model, world.waypoints, flying[-1], extra_steps=extra,
-                               limits=options.limits)
+        previous = fly(extra)
         yield previous, controller.records
 
 

@@ -143,28 +143,14 @@ def test_progress_bars_on_a_terminal_and_log_lines_elsewhere(capsys, caplog):
     assert RunProgress(quiet=True).case(case, 3) is None
 
 
-def test_laps_are_flown_with_the_garbage_collector_paused(monkeypatch):
+def test_laps_are_flown_with_the_garbage_collector_paused(gc_during_solves):
     import gc
 
     import qpbench.experiment as experiment
     from qpbench.track import load_track
     from qpbench.world import World
 
-    seen = []
-    real = experiment.make_backend
-
-    def watched(*args, **kwargs):
-        backend = real(*args, **kwargs)
-        solve = backend.solve
-
-        def solve_watched(update, hint):
-            seen.append(gc.isenabled())
-            return solve(update, hint)
-
-        backend.solve = solve_watched
-        return backend
-
-    monkeypatch.setattr(experiment, "make_backend", watched)
+    seen = gc_during_solves(experiment)
     case = experiment.Case("mpc", "piqp", "hot", "default", "loop", "safe")
     run = experiment.run_case(World(load_track("loop")), case, experiment.RunOptions(laps=1))
     assert run.entry["status"] == "ok"

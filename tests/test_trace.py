@@ -147,28 +147,14 @@ def test_replay_passes_in_turns_solve_as_passes_in_one_go(recorded):
     assert [[r[i] for i in same] for r in turns] == [[r[i] for i in same] for r in whole]
 
 
-def test_replay_times_its_solves_with_the_garbage_collector_paused(recorded, monkeypatch):
+def test_replay_times_its_solves_with_the_garbage_collector_paused(recorded, gc_during_solves):
     import gc
 
     import qpbench.replay as replay_module
 
-    seen = []
-    real = replay_module.make_backend
-
-    def watched(*args, **kwargs):
-        backend = real(*args, **kwargs)
-        solve = backend.solve
-
-        def solve_watched(update, hint):
-            seen.append(gc.isenabled())
-            return solve(update, hint)
-
-        backend.solve = solve_watched
-        return backend
-
     trace = load_trace(recorded[0])
     ref = reference(trace)
-    monkeypatch.setattr(replay_module, "make_backend", watched)
+    seen = gc_during_solves(replay_module)
     replay(trace, ref, "piqp", "hot", "default", repeats=1)
     assert seen == [False] * STEPS
     assert gc.isenabled()

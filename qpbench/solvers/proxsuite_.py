@@ -88,6 +88,8 @@ class ProxsuiteBackend(Backend):
                 value = getattr(proxqp.InitialGuess, str(value))
             setattr(solver.settings, key, value)
         self._cold_guess = solver.settings.initial_guess
+        self._rescale = bool(solver.settings.update_preconditioner)
+        """Whether ``update`` re-derives the preconditioner (ProxQP's update reads no setting)."""
         self._own_guess = "initial_guess" in self.settings
         solver.init(qp.P, qp.q, self._A.matrix, qp.l[self._eq_rows], self._C.matrix,
                     qp.l[self._in_rows], qp.u[self._in_rows])
@@ -100,10 +102,9 @@ class ProxsuiteBackend(Backend):
         qp = self.qp
         self._A.refresh(qp.A.data)
         self._C.refresh(qp.A.data)
-        solver = self._solver
-        solver.update(g=update.q, A=self._A.matrix, b=update.l[self._eq_rows],
-                      C=self._C.matrix, l=update.l[self._in_rows], u=update.u[self._in_rows],
-                      update_preconditioner=solver.settings.update_preconditioner)
+        self._solver.update(g=update.q, A=self._A.matrix, b=update.l[self._eq_rows],
+                            C=self._C.matrix, l=update.l[self._in_rows], u=update.u[self._in_rows],
+                            update_preconditioner=self._rescale)
         self._start = None
 
     def _warm_start(self, hint: WarmStart) -> None:

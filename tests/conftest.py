@@ -1,0 +1,33 @@
+"""Shared test helpers."""
+
+import gc
+
+import pytest
+
+
+@pytest.fixture
+def gc_during_solves(monkeypatch):
+    """Watch a module's ``make_backend``: the collector's state at every solve it serves.
+
+    ``watch(module)`` patches ``module.make_backend`` and returns the list that each solve
+    of a backend made through it appends ``gc.isenabled()`` to.
+    """
+    def watch(module):
+        seen = []
+        real = module.make_backend
+
+        def watched(*args, **kwargs):
+            backend = real(*args, **kwargs)
+            solve = backend.solve
+
+            def solve_watched(update, hint):
+                seen.append(gc.isenabled())
+                return solve(update, hint)
+
+            backend.solve = solve_watched
+            return backend
+
+        monkeypatch.setattr(module, "make_backend", watched)
+        return seen
+
+    return watch
