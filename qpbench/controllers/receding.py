@@ -11,7 +11,8 @@ profile's tolerance; a solver that returns no duals is judged on its primal resi
 its dual residual is left empty (not credited). A failed step is recorded with its reason
 and applies the shifted previous plan; without one the case stops, unless the parameters
 know a plan to start from (LMPC: the previous lap itself). Consecutive failures are
-counted as a streak. The controller times the backend call apart from its own work.
+counted as a streak. The controller times the backend call apart from its own work (a
+guarded backend times it in its own process: :mod:`qpbench.solvers.guard`).
 """
 
 from __future__ import annotations
@@ -129,8 +130,10 @@ class RecedingController:
             raise CaseStopped(f"first solve failed ({reason}) with no plan to fall back on")
         u = self.formulation.inputs(self._z)[0].copy()  # type: ignore[arg-type]
         t3 = time.perf_counter_ns()
+        # a guard process times the call itself; its round trip is the harness's own time
+        call = t2 - t1 if result.call_ns is None else result.call_ns
         self.records.append(
-            _record(self._step, result, res, reason, self._streak, t2 - t1, t1 - t0 + t3 - t2)
+            _record(self._step, result, res, reason, self._streak, call, t3 - t0 - call)
         )
         self._step += 1
         return u
@@ -145,13 +148,18 @@ class RecedingController:
                 got = getattr(v, "shape", type(v).__name__)
                 return SolveResult(Status.ERROR, None, None, result.iterations,
                                    result.setup_ns, result.update_ns, result.solve_ns,
-                                   message=f"malformed {name}: {got}, expected ({size},) floats")
+                                   message=f"malformed {name}: {got}, expected ({size},) floats",
+                                   call_ns=result.call_ns)
         return result
 
 def _fits(v: object, size: int) -> bool:
     """Whether ``v`` is None or a float64 vector of ``size`` entries."""
     return v is None or (type(v) is np.ndarray and v.shape == (size,)
                          and v.dtype == np.float64)
+
+
+_EXPLAINED = (Status.ERROR, Status.TIME_LIMIT)
+"""Failed statuses whose reason carries the backend's message (what broke, which limit)."""
 
 
 def failure_reason(result: SolveResult, res: Residuals | None, tol: float) -> str:
@@ -161,7 +169,7 @@ def failure_reason(result: SolveResult, res: Residuals | None, tol: float) -> st
     a solver that returns no duals is judged on its primal residual alone.
     """
     if result.status is not Status.SOLVED:
-        detail = f": {result.message}" if result.status is Status.ERROR else ""
+        detail = f": {result.message}" if result.status in _EXPLAINED and result.message else ""
         return f"status {result.status.value}{detail}"
     if res is None:
         return "no solution returned"

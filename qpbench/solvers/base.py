@@ -86,6 +86,8 @@ class SolveResult:
     solver_time_s: float | None = None
     """The solver's own timer, where it reports one."""
     message: str = ""
+    call_ns: int | None = None
+    """The whole backend call, where it was timed apart from the caller (a guard process)."""
 
 
 @dataclass
@@ -165,6 +167,9 @@ class Backend(ABC):
     @abstractmethod
     def _solve(self) -> SolveResult:
         """Solve with the current workspace (times other than solve are filled in later)."""
+
+    def close(self) -> None:
+        """Let the workspace go (a guard's process ends here; an in-process one needs nothing)."""
 
     def solve(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
         """Solve the next QP of the sequence, honouring the mode.

@@ -1,0 +1,124 @@
+"""The guard process: the same solves as in-process, and a hang or crash costs one solve."""
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+from qpbench.controllers.receding import SOLVE_FIELDS, RecedingController
+from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+from qpbench.solvers import Status, backend_class, make_backend
+from qpbench.solvers.guard import GuardedBackend
+from qpbench.track import load_track
+from qpbench.world import ConstraintForm, World
+
+PIQP = backend_class("piqp")
+LIMIT_S = 5.0
+"""Far above a solve of these small sequences (milliseconds)."""
+
+
+@pytest.fixture(scope="module")
+def world():
+    return World(load_track("loop"))
+
+
+def lmpc(world):
+    form = ConstraintForm.named("safe")
+    lap = world.lqr_lap
+    safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints,
+                                margin=form.margin)
+    return LMPCParameters(world.lmpc(form), safe_set)
+
+
+def fly(world, backend_of, steps):
+    """The inputs and solve records of ``steps`` closed-loop LMPC steps."""
+    params = lmpc(world)
+    backend = backend_of(params.formulation.qp)
+    controller = RecedingController(params, backend)
+    x, inputs = world.lqr_lap.log.x[0], []
+    for _ in range(steps):
+        inputs.append(controller.control(x))
+        x = world.model.step(x, inputs[-1])
+    backend.close()
+    return np.array(inputs), [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+
+
+def misbehaving(fault, at):
+    """PIQP whose ``at``-th solve in each process misbehaves (a guard process counts afresh)."""
+    class Misbehaving(PIQP):
+        def _solve(self):
+            self.calls = getattr(self, "calls", 0) + 1
+            if self.calls == at:
+                fault()
+            return super()._solve()
+
+    return Misbehaving
+
+
+@pytest.mark.parametrize("mode", ["cold", "hot"])
+def test_guarded_solves_are_the_solves_in_process(world, mode):
+    plain, plain_rows = fly(world, lambda qp: make_backend("piqp", qp, mode=mode), 20)
+    guarded, rows = fly(
+        world, lambda qp: GuardedBackend(make_backend("piqp", qp, mode=mode), LIMIT_S), 20)
+    np.testing.assert_array_equal(guarded, plain)
+    assert [r["iterations"] for r in rows] == [r["iterations"] for r in plain_rows]
+    assert all(r["ok"] for r in rows)
+    # the child times the call; the round trip is counted as the harness's time
+    assert all(0 < r["solve_ns"] <= r["call_ns"] for r in rows)
+    assert all(r["overhead_ns"] > 0 for r in rows)
+    if mode == "hot":  # one workspace in one child: a setup once, updates after
+        assert rows[0]["setup_ns"] > 0 and all(r["setup_ns"] == 0 for r in rows[1:])
+
+
+@pytest.mark.parametrize(("fault", "status", "message"), [
+    (lambda: time.sleep(600), Status.TIME_LIMIT, "no answer within 0.5 s"),
+    (os.abort, Status.ERROR, "the solver's process died (signal SIGABRT)"),
+    (lambda: os._exit(3), Status.ERROR, "the solver's process died (exit code 3)"),
+])
+def test_a_hung_or_dead_solve_costs_one_step_and_the_next_starts_afresh(
+        world, fault, status, message):
+    cls = misbehaving(fault, at=3)
+    _, rows = fly(world, lambda qp: GuardedBackend(cls(qp, mode="hot"), 0.5), 5)
+    assert [r["ok"] for r in rows] == [True, True, False, True, True]
+    assert rows[2]["status"] == status.value and message in rows[2]["reason"]
+    assert rows[3]["setup_ns"] > 0  # a fresh child: its hot workspace is set up again
+    assert all(r["setup_ns"] == 0 for r in rows[4:])
+
+
+def test_an_exception_in_the_child_is_one_failed_solve(world):
+    def fault():
+        raise RuntimeError("deliberate")
+
+    _, rows = fly(world, lambda qp: GuardedBackend(misbehaving(fault, at=2)(qp), LIMIT_S), 4)
+    assert [r["ok"] for r in rows] == [True, False, True, True]
+    assert rows[1]["reason"] == "status error: RuntimeError: deliberate"
+    assert rows[2]["setup_ns"] == 0  # the same child goes on
+
+
+def test_a_memory_error_in_the_child_ends_the_case(world):
+    def fault():
+        raise MemoryError("deliberately out of memory")
+
+    with pytest.raises(MemoryError, match="deliberately out of memory"):
+        fly(world, lambda qp: GuardedBackend(misbehaving(fault, at=2)(qp), LIMIT_S), 3)
+
+
+def test_close_ends_the_child(world):
+    qp = lmpc(world).formulation.qp
+    backend = GuardedBackend(make_backend("piqp", qp), LIMIT_S)
+    pid, _ = backend._start()
+    backend.close()
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)  # reaped: no such child any more
+    backend.close()  # and a second close does nothing
+
+
+def test_the_guard_reads_like_its_backend(world):
+    qp = lmpc(world).formulation.qp
+    inner = make_backend("piqp", qp, mode="cold", profile="high")
+    guarded = GuardedBackend(inner, LIMIT_S)
+    assert (guarded.name, guarded.mode, guarded.qp) == ("piqp", "cold", qp)
+    assert guarded.accept_tolerance == inner.accept_tolerance
+    with pytest.raises(ValueError, match="limit_s must be positive"):
+        GuardedBackend(inner, 0.0)
