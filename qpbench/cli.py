@@ -23,6 +23,7 @@ from qpbench.results import load_results
 from qpbench.runner import run_command
 from qpbench.sim import LapLimits
 from qpbench.solvers import MODES, PROFILES
+from qpbench.solvers.guard import SOLVE_LIMIT_S
 from qpbench.sweep import sweep_command
 from qpbench.world import HORIZON, SAFE_SET_POINTS
 
@@ -80,6 +81,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--case-timeout", type=opt.positive_float, default=CASE_TIMEOUT_S,
                      metavar="S", help="wall-clock limit of one case, in its worker process "
                                        f"(default {CASE_TIMEOUT_S:g})")
+    run.add_argument("--solve-timeout", type=opt.positive_float, default=SOLVE_LIMIT_S,
+                     metavar="S", help="a step longer than S seconds counts as hung: its case "
+                                       "is flown again with each solve in a guard process "
+                                       f"that stops it after S (default {SOLVE_LIMIT_S:g})")
     run.add_argument("--jobs", type=opt.positive_int, default=1,
                      help="cases run side by side in worker processes (default 1: timings "
                           "from a loaded machine are marked as such)")

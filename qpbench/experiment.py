@@ -9,6 +9,7 @@ they never stop the other cases.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 from collections.abc import Callable
@@ -24,6 +25,7 @@ from qpbench.drone import DT, INPUT_BOUND
 from qpbench.errors import QPBenchError, Unsupported
 from qpbench.sim import LapLimits, LapResult, fly_lap
 from qpbench.solvers import backend_class, make_backend
+from qpbench.solvers.guard import SOLVE_LIMIT_S, GuardedBackend
 from qpbench.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
 from qpbench.trace import TraceRecorder
 from qpbench.world import ConstraintForm, World
@@ -65,6 +67,10 @@ class RunOptions:
     """A real-time budget per backend call; the results count the calls over it."""
     record: bool = False
     """Record the case's QP sequence (:class:`qpbench.trace.TraceRecorder`)."""
+    solve_limit_s: float = SOLVE_LIMIT_S
+    """How long a worker waits for one solve before it counts as hung (:mod:`.isolation`)."""
+    guarded: bool = False
+    """Run each solve in a guard process that stops it after ``solve_limit_s``."""
 
 
 def plan_cases(
@@ -112,22 +118,33 @@ class CaseOutcome:
     recorder: TraceRecorder | None = None
     unfinished: list[tuple] = field(default_factory=list)
     """Solve records of the lap the case was flying when it ended (a crash, a timeout)."""
+    guarded: str | None = None
+    """Why the case was flown again with its solves in a guard process, if it was."""
 
 
 ROW_CHUNK = 100
 """Steps between two hand-overs of an unfinished lap's solve records (:func:`fly_case`)."""
 
 
+@dataclass
+class Watch:
+    """What a worker process tells its parent while a lap is in flight."""
+
+    on_rows: Callable[[list[tuple]], None]
+    """Receives the new solve records every :data:`ROW_CHUNK` steps."""
+    on_step: Callable[[], None]
+    """Called after every step (a heartbeat: a solve that never returns stops it)."""
+
+
 class _Streaming:
-    """A controller that hands its new solve records over every :data:`ROW_CHUNK` steps.
+    """A controller that reports each step and its new solve records every :data:`ROW_CHUNK`.
 
     The hand-over happens between steps, outside the controller's timed spans, so a case
     that dies mid-lap still leaves the solves it made (``on_rows`` sends them home).
     """
 
-    def __init__(self, controller: RecedingController,
-                 on_rows: Callable[[list[tuple]], None]) -> None:
-        self.controller, self.on_rows, self.sent = controller, on_rows, 0
+    def __init__(self, controller: RecedingController, watch: Watch) -> None:
+        self.controller, self.watch, self.sent = controller, watch, 0
         self.records = controller.records  # the same list, read every step
 
     def reset(self) -> None:
@@ -135,16 +152,17 @@ class _Streaming:
 
     def control(self, x: np.ndarray) -> np.ndarray:
         u = self.controller.control(x)
+        self.watch.on_step()
         if len(self.records) - self.sent >= ROW_CHUNK:
-            self.on_rows(self.records[self.sent:])
+            self.watch.on_rows(self.records[self.sent:])
             self.sent = len(self.records)
         return u
 
 
 def _flown(controller: RecedingController,
-           on_rows: Callable[[list[tuple]], None] | None) -> RecedingController | _Streaming:
-    """The controller a lap flies: streamed when someone takes the rows, else as it is."""
-    return controller if on_rows is None else _Streaming(controller, on_rows)
+           watch: Watch | None) -> RecedingController | _Streaming:
+    """The controller a lap flies: streamed when someone watches, else as it is."""
+    return controller if watch is None else _Streaming(controller, watch)
 
 
 def run_case(
@@ -161,19 +179,20 @@ def run_case(
 
 def fly_case(
     world: World, case: Case, options: RunOptions, on_lap: Callable[[Lap, int], None],
-    on_rows: Callable[[list[tuple]], None] | None = None,
+    watch: Watch | None = None,
 ) -> CaseOutcome:
     """Fly a case's laps, handing each to ``on_lap`` as it finishes; never raises.
 
-    ``on_rows`` receives the solve records of the lap in flight every :data:`ROW_CHUNK`
-    steps (a worker process sends them home, so a timeout does not lose them).
+    ``watch`` hears of every step and receives the solve records of the lap in flight
+    every :data:`ROW_CHUNK` steps (a worker process sends them home, so a timeout does
+    not lose them).
     """
     laps: list[Lap] = []
     recorders: list[TraceRecorder] = []
     flying: list[RecedingController | _Streaming] = []
     status, error = "ok", None
     try:
-        for lap in _fly(world, case, options, recorders, flying, on_rows):
+        for lap in _fly(world, case, options, recorders, flying, watch):
             laps.append(lap)
             on_lap(lap, len(laps))
             if not lap[0].completed:
@@ -198,6 +217,7 @@ def collect(case: Case, outcome: CaseOutcome, options: RunOptions) -> CaseRun:
     run = _collect(case, outcome.laps, outcome.status, outcome.error, options.budget_ms,
                    outcome.unfinished)
     run.entry["settings"] = case_settings(case, options)
+    run.entry["guarded"] = outcome.guarded
     run.recorder = outcome.recorder
     return run
 
@@ -217,8 +237,7 @@ def case_settings(case: Case, options: RunOptions) -> dict[str, Any] | None:
 
 def _fly(  # type: ignore[no-untyped-def]
     world: World, case: Case, options: RunOptions, recorders: list[TraceRecorder],
-    flying: list[RecedingController | _Streaming],
-    on_rows: Callable[[list[tuple]], None] | None,
+    flying: list[RecedingController | _Streaming], watch: Watch | None,
 ):
     """Yield (lap result, solve records) for each lap of the case.
 
@@ -229,36 +248,36 @@ def _fly(  # type: ignore[no-untyped-def]
         return
     form = ConstraintForm.named(case.constraints or "safe")
     formulation = world.mpc(form) if case.controller == "mpc" else world.lmpc(form)
-    backend = make_backend(
+    native = make_backend(
         case.solver or "", formulation.qp, mode=case.mode or "hot",
         profile=case.profile or "default", settings=options.settings.get(case.solver or "", {}),
     )
+    backend = GuardedBackend(native, options.solve_limit_s) if options.guarded else native
     recorder = TraceRecorder(formulation.qp) if options.record else None
+    if recorder is not None:
+        recorders.append(recorder)
 
-    def fly(extra_steps: int = 0) -> LapResult:
-        """Fly the newest controller's lap, with no garbage collection inside a timed call."""
+    def fly(controller: RecedingController, extra_steps: int = 0) -> LapResult:
+        """Fly a controller's lap, with no garbage collection inside a timed call."""
+        flying.append(_flown(controller, watch))
         with collector_paused():
             return fly_lap(world.model, world.waypoints, flying[-1], extra_steps=extra_steps,
                            limits=options.limits)
 
-    if recorder is not None:
-        recorders.append(recorder)
-    if case.controller == "mpc":
-        params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
-        controller = RecedingController(params, backend, recorder=recorder)
-        flying.append(_flown(controller, on_rows))
-        yield fly(), controller.records
-        return
-    previous = world.lqr_lap
-    extra = world.K + world.N
-    for _ in range(options.laps):
-        safe_set = SafeSet.from_lap(previous.log.x, previous.log.u, previous.steps, world.waypoints,
-                                    margin=form.margin)
-        controller = RecedingController(LMPCParameters(formulation, safe_set), backend,  # type: ignore[arg-type]
-                                        recorder=recorder)
-        flying.append(_flown(controller, on_rows))
-        previous = fly(extra)
-        yield previous, controller.records
+    with contextlib.closing(backend):  # a guard's process ends with the case
+        if case.controller == "mpc":
+            params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
+            controller = RecedingController(params, backend, recorder=recorder)  # type: ignore[arg-type]
+            yield fly(controller), controller.records
+            return
+        previous = world.lqr_lap
+        for _ in range(options.laps):
+            safe_set = SafeSet.from_lap(previous.log.x, previous.log.u, previous.steps,
+                                        world.waypoints, margin=form.margin)
+            controller = RecedingController(LMPCParameters(formulation, safe_set), backend,  # type: ignore[arg-type]
+                                            recorder=recorder)
+            previous = fly(controller, world.K + world.N)
+            yield previous, controller.records
 
 
 _COL = {name: i for i, name in enumerate(SOLVE_FIELDS)}

@@ -6,6 +6,14 @@ it finished, and the run goes on. The worker sends each lap as it finishes, and 
 records of the lap in flight every 100 steps, so a case that dies loses at most its last
 100 solves.
 
+A worker also marks the time of every step. One whose step has not ended within the
+solve limit (``--solve-timeout``), or that dies of a signal, is stopped and its case is
+flown again from the start with each solve in a guard process
+(:mod:`qpbench.solvers.guard`): the solves are the same, so the case retraces its laps
+up to the solve that hung or crashed, which then costs one failed step instead of the
+case. The case's results say why it was guarded; it is flown again at most once, and its
+wall-clock limit starts afresh.
+
 Workers are forked (on Linux), so they share the parent's world (track, waypoints, LQR
 lap) and any backend registered at run time. The wall-clock limit only stops a case; it
 never changes what a case computes.
@@ -18,10 +26,11 @@ import multiprocessing.connection
 import signal
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from multiprocessing.connection import Connection
 from typing import Any
 
-from qpbench.experiment import Case, CaseOutcome, CaseRun, Lap, RunOptions, collect, fly_case
+from qpbench.experiment import Case, CaseOutcome, CaseRun, Lap, RunOptions, Watch, collect, fly_case
 from qpbench.sim import LapResult
 from qpbench.world import World
 
@@ -34,15 +43,22 @@ def _context() -> Any:
     return mp.get_context("fork" if "fork" in methods else "spawn")
 
 
-def _worker(conn: Connection, world: World, case: Case, options: RunOptions) -> None:
-    """The worker's side: fly the case, sending each lap and then how it ended."""
+def _worker(conn: Connection, world: World, case: Case, options: RunOptions,
+            beat: Any) -> None:
+    """The worker's side: fly the case, sending each lap and then how it ended.
+
+    ``beat`` (a shared double) holds the monotonic time at which the last step ended.
+    """
     def on_lap(lap: Lap, number: int) -> None:
         conn.send(("lap", lap))
 
     def on_rows(rows: list[tuple]) -> None:
         conn.send(("rows", rows))
 
-    outcome = fly_case(world, case, options, on_lap, on_rows)
+    def on_step() -> None:
+        beat.value = time.monotonic()
+
+    outcome = fly_case(world, case, options, on_lap, Watch(on_rows, on_step))
     conn.send(("done", outcome.status, outcome.error, outcome.recorder, outcome.unfinished))
     conn.close()
 
@@ -52,15 +68,22 @@ class CaseWorker:
 
     def __init__(self, world: World, case: Case, options: RunOptions, timeout_s: float,
                  on_lap: Callable[[Case, LapResult, int], None] | None = None) -> None:
+        self.world, self.case, self.on_lap = world, case, on_lap
+        self.timeout_s = timeout_s
+        self.guarded: str | None = None
+        """Why the case is being flown again under a guard, once it is."""
+        self._start(options)
+
+    def _start(self, options: RunOptions) -> None:
         ctx = _context()
+        self.options = options
         self.receiver, sender = ctx.Pipe(duplex=False)
-        self.process = ctx.Process(target=_worker, args=(sender, world, case, options),
-                                   daemon=True)
+        self.beat = ctx.Value("d", time.monotonic(), lock=False)
+        self.process = ctx.Process(target=_worker, daemon=True,
+                                   args=(sender, self.world, self.case, options, self.beat))
         self.process.start()
         sender.close()
-        self.case, self.options, self.on_lap = case, options, on_lap
-        self.timeout_s = timeout_s
-        self.deadline = time.monotonic() + timeout_s
+        self.deadline = time.monotonic() + self.timeout_s
         self.laps: list[Lap] = []
         self.unfinished: list[tuple] = []
         """Solve records of the lap in flight, as the worker sends them."""
@@ -80,17 +103,27 @@ class CaseWorker:
                 _stop(self.process)
                 return CaseOutcome(self.laps, "timeout", f"no end within {self.timeout_s:g} s: "
                                    f"the worker was killed after {len(self.laps)} lap(s)",
-                                   unfinished=self.unfinished)
+                                   unfinished=self.unfinished, guarded=self.guarded)
+            if self._overdue():
+                _stop(self.process)
+                self._guard_again(f"a step gave no answer within {self.options.solve_limit_s:g} s")
+                continue
             try:
                 if not self.receiver.poll(max(0.0, min(wait_s, remaining))):
                     return None
                 message = self.receiver.recv()
             except (EOFError, OSError):
-                return _died(self.process, self.laps, self.unfinished)
+                outcome = _died(self.process, self.laps, self.unfinished)
+                killed = (self.process.exitcode or 0) < 0  # by a signal: a solver's crash
+                if killed and not self.options.guarded:
+                    self._guard_again(outcome.error or "the worker died")
+                    continue
+                outcome.guarded = self.guarded
+                return outcome
             if message[0] == "done":
                 _, status, error, recorder, unfinished = message
                 self.process.join(timeout=10)
-                return CaseOutcome(self.laps, status, error, recorder, unfinished)
+                return CaseOutcome(self.laps, status, error, recorder, unfinished, self.guarded)
             if message[0] == "rows":
                 self.unfinished.extend(message[1])
                 wait_s = 0.0
@@ -100,6 +133,17 @@ class CaseWorker:
             if self.on_lap is not None:
                 self.on_lap(self.case, message[1][0], len(self.laps))
             wait_s = 0.0
+
+    def _overdue(self) -> bool:
+        """Whether an unguarded worker's step in flight has overrun the solve limit."""
+        return (not self.options.guarded
+                and time.monotonic() - self.beat.value > self.options.solve_limit_s)
+
+    def _guard_again(self, why: str) -> None:
+        """Start the case again from the beginning, each solve in a guard process."""
+        where = f"lap {len(self.laps) + 1}, after {len(self.unfinished)} solves sent"
+        self.guarded = f"{why} ({where}); the case was flown again with guarded solves"
+        self._start(replace(self.options, guarded=True))
 
 
 def run_isolated(

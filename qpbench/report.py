@@ -160,6 +160,8 @@ def _summary_table(cases: list[dict[str, Any]], accuracy: dict[str, float]) -> l
         out = max((lap["max_track_violation_m"] for lap in laps), default=None)
         call = {k: call_ms(c, k) for k in ("median", "p99", "max")} if s["count"] else {}
         status = c["status"] if not c["error"] else f"{c['status']}: {c['error']}"
+        if c.get("guarded"):
+            status += " (guarded)"
         lines.append(
             f"| {c['id']} | {status} | {len(laps)} | {_fmt(times[-1] if times else None)} | "
             f"{_fmt(min(times) if times else None)} | {_fmt(out, '.3f')} | "
@@ -171,7 +173,20 @@ def _summary_table(cases: list[dict[str, Any]], accuracy: dict[str, float]) -> l
             f"{s.get('deadline_misses', '-')} |")
     return lines + ["", "Residual: the median over the solves of the larger of the relative "
                     "primal and dual residuals, computed by the harness. Failures apply the "
-                    "shifted previous plan.", ""]
+                    "shifted previous plan.", "", *_guarded(cases)]
+
+
+def _guarded(cases: list[dict[str, Any]]) -> list[str]:
+    """Why each guarded case was flown again, and what that does to its figures."""
+    guarded = [c for c in cases if c.get("guarded")]
+    if not guarded:
+        return []
+    lines = ["Guarded cases were flown again from the start with each solve in a guard "
+             "process, which stops a solve that gives no answer within the solve limit "
+             "(one failed step) and outlives a solver's crash. Their solves are timed in "
+             "that process; the round trip to it counts as harness overhead.", ""]
+    lines += [f"- {c['id']}: {c['guarded']}" for c in guarded]
+    return [*lines, ""]
 
 
 _CAPTIONS = {

@@ -66,7 +66,7 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     finished = writer.finished
     options = RunOptions(laps=args.laps, settings=p.settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
-                         budget_ms=args.budget_ms)
+                         budget_ms=args.budget_ms, solve_limit_s=args.solve_timeout)
     replay_case = next((c for c in p.cases if c.controller == "mpc"), None)
     progress = RunProgress(args.quiet)
     todo = []
@@ -116,7 +116,8 @@ def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
         raise opt.UsageError(f"'{args.out}' already holds a run's results: --resume "
                              f"{args.out} finishes it, --overwrite replaces it")
     meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track.as_data(),
-            "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process}
+            "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
+            "solve_timeout_s": None if args.in_process else args.solve_timeout}
     return ResultsWriter(args.out, meta, SOLVE_FIELDS)
 
 

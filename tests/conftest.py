@@ -4,6 +4,25 @@ import gc
 
 import pytest
 
+from qpbench.solvers import guard
+
+IN_GUARD = {"now": False}
+"""Whether this process is a guard process (in processes forked under :func:`guard_marked`)."""
+
+
+@pytest.fixture(scope="module")
+def guard_marked():
+    """Guard processes started while it is active set ``IN_GUARD["now"]`` (a fault's cue)."""
+    real = guard._serve
+
+    def serve(backend, conn):
+        IN_GUARD["now"] = True
+        real(backend, conn)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(guard, "_serve", serve)
+        yield
+
 
 @pytest.fixture
 def gc_during_solves(monkeypatch):

@@ -1,5 +1,6 @@
-"""Runs that survive: faulty solvers in worker processes, timeouts, and resume."""
+"""Runs that survive: faulty solvers in worker processes, guards, timeouts, and resume."""
 
+import csv
 import json
 import os
 import signal
@@ -9,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import IN_GUARD
 
 from qpbench.cli import main
 from qpbench.results import load_results
@@ -18,7 +20,11 @@ PIQP = backend_class("piqp")
 
 
 def faulty(name, fault, after=5):
-    """A PIQP backend that misbehaves from its ``after``-th solve on."""
+    """A PIQP backend that misbehaves from its ``after``-th solve on, in each process.
+
+    A worker's guard process is forked from a backend that never solved, so its count
+    starts afresh: under a guard, every ``after``-th solve misbehaves.
+    """
 
     class Faulty(PIQP):
         def _solve(self):
@@ -40,6 +46,14 @@ def _hang(self, result):
     time.sleep(600)
 
 
+def _kill_the_worker(self, result):
+    """Abort; in a guard process, kill the worker instead (as if something outside took it)."""
+    if not IN_GUARD["now"]:
+        os.abort()
+    os.kill(os.getppid(), signal.SIGKILL)
+    os._exit(0)
+
+
 def _raise(self, result):
     raise RuntimeError("deliberate failure")
 
@@ -58,12 +72,12 @@ def _nan(self, result):
 
 FAULTS = {"t-abort": _abort, "t-hang": _hang, "t-raise": _raise, "t-memory": _memory,
           "t-garbage": _garbage, "t-nan": _nan}
-LATE = {"t-abort-late": _abort, "t-hang-late": _hang}
+LATE = {"t-abort-late": _abort, "t-hang-late": _hang, "t-kill-late": _kill_the_worker}
 """Faults from the 250th solve on: the worker has sent two chunks of the lap's records."""
 
 
 @pytest.fixture(autouse=True, scope="module")
-def faulty_backends():
+def faulty_backends(guard_marked):
     """Known while this module's tests run (and in the workers they fork), not elsewhere."""
     for name, fault in FAULTS.items():
         register(faulty(name, fault))
@@ -80,31 +94,72 @@ def cases_of(out):
     return {c["solver"]: c for c in load_results(out)["cases"]}
 
 
+def failed_rows(out, solver):
+    """(step, reason) of the failed solves of ``solver``'s case in solves.csv."""
+    with (out / "solves.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [(int(r["step"]), r["reason"]) for r in rows
+            if r["solver"] == solver and r["reason"]]
+
+
 def test_faulty_solvers_end_their_own_case_only(tmp_path):
     out = tmp_path / "run"
     solvers = "t-abort,t-hang,t-memory,piqp"
-    assert main(["--solvers", solvers, *MPC_LOOP, "--case-timeout", "15", "--out",
-                 str(out)]) == 0
+    assert main(["--solvers", solvers, *MPC_LOOP, "--case-timeout", "15", "--solve-timeout",
+                 "2", "--out", str(out)]) == 0
     cases = cases_of(out)
-    assert cases["t-abort"]["status"] == "crashed"
-    assert "signal SIGABRT" in cases["t-abort"]["error"]
-    assert cases["t-hang"]["status"] == "timeout" and "15 s" in cases["t-hang"]["error"]
-    assert cases["t-memory"]["status"] == "crashed"
+    # an abort kills the worker: the case is flown again with guarded solves, and each
+    # guard process that aborts costs one solve (every fifth, as each one counts afresh)
+    abort = cases["t-abort"]
+    assert abort["status"] == "ok" and abort["laps"][0]["completed"]
+    assert "signal SIGABRT" in abort["guarded"]
+    failed = failed_rows(out, "t-abort")
+    assert [step for step, _ in failed] == list(range(4, abort["solves"]["count"], 5))
+    assert {reason for _, reason in failed} == {
+        "status error: the solver's process died (signal SIGABRT)"}
+    # a solver that hangs on every fifth solve cannot finish in 15 s, guarded or not
+    hang = cases["t-hang"]
+    assert hang["status"] == "timeout" and "15 s" in hang["error"]
+    assert hang["guarded"].startswith("a step gave no answer within 2 s (lap 1")
+    assert cases["t-memory"]["status"] == "crashed" and cases["t-memory"]["guarded"] is None
     assert "MemoryError" in cases["t-memory"]["error"]
     assert cases["piqp"]["status"] == "ok" and cases["piqp"]["laps"][0]["completed"]
+    assert cases["piqp"]["guarded"] is None and not failed_rows(out, "piqp")
+
+
+def test_a_solve_that_hangs_or_crashes_costs_one_step_of_a_guarded_case(tmp_path):
+    out = tmp_path / "run"
+    assert main(["--solvers", "t-hang-late,t-abort-late,piqp", *MPC_LOOP, "--solve-timeout",
+                 "2", "--out", str(out)]) == 0
+    cases = cases_of(out)
+    expected = {"t-hang-late": ("a step gave no answer within 2 s (lap 1, after 200 solves",
+                                "status time_limit"),
+                "t-abort-late": ("the worker died (signal SIGABRT) after 0 lap(s) (lap 1, "
+                                 "after 200 solves", "status error: the solver's process died")}
+    for solver, (why, reason) in expected.items():
+        case = cases[solver]
+        assert case["status"] == "ok" and case["guarded"].startswith(why)
+        failed = failed_rows(out, solver)
+        assert len(failed) == 1 and failed[0][0] == 249 and failed[0][1].startswith(reason)
+        # flown again from the start, the case retraced the lap of the unguarded solver
+        assert case["laps"][0]["lap_time_s"] == cases["piqp"]["laps"][0]["lap_time_s"]
+        assert case["solves"]["count"] == cases["piqp"]["solves"]["count"]
 
 
 def test_a_case_that_dies_mid_lap_keeps_the_solves_it_sent(tmp_path):
     out = tmp_path / "run"
-    assert main(["--solvers", "t-abort-late,t-hang-late,t-memory", *MPC_LOOP,
-                 "--case-timeout", "20", "--out", str(out)]) == 0
+    assert main(["--solvers", "t-kill-late,t-hang-late,t-memory", *MPC_LOOP,
+                 "--case-timeout", "20", "--solve-timeout", "60", "--out", str(out)]) == 0
     cases = cases_of(out)
     assert cases["t-hang-late"]["status"] == "timeout"
-    assert cases["t-abort-late"]["status"] == "crashed"
+    assert cases["t-hang-late"]["guarded"] is None  # the case ended before the solve limit
+    assert cases["t-kill-late"]["status"] == "crashed"  # the worker died under its guard
+    assert "signal SIGKILL" in cases["t-kill-late"]["error"]
+    assert "signal SIGABRT" in cases["t-kill-late"]["guarded"]
     assert cases["t-memory"]["status"] == "crashed"
     # 249 solves, of which the worker had sent 200 (every 100 steps) before it was stopped
     # or died; an exception inside the worker hands over all of them
-    expected = {"t-hang-late": 200, "t-abort-late": 200, "t-memory": 4}
+    expected = {"t-hang-late": 200, "t-kill-late": 200, "t-memory": 4}
     rows = (out / "solves.csv").read_text().splitlines()
     for solver, solves in expected.items():
         case = cases[solver]
@@ -193,12 +248,12 @@ def test_sigkill_then_resume_keeps_finished_cases_and_completes_the_rest(tmp_pat
 
 def test_cases_side_by_side_with_jobs(tmp_path):
     out = tmp_path / "run"
-    assert main(["--solvers", "piqp,t-abort,osqp", *MPC_LOOP, "--jobs", "2", "--out",
+    assert main(["--solvers", "piqp,t-memory,osqp", *MPC_LOOP, "--jobs", "2", "--out",
                  str(out)]) == 0
     doc = load_results(out)
     cases = {c["solver"]: c for c in doc["cases"]}
-    assert set(cases) == {"piqp", "t-abort", "osqp"}
-    assert cases["t-abort"]["status"] == "crashed"
+    assert set(cases) == {"piqp", "t-memory", "osqp"}
+    assert cases["t-memory"]["status"] == "crashed"
     assert cases["piqp"]["status"] == cases["osqp"]["status"] == "ok"
     assert doc["meta"]["parallel_load"] is True and doc["meta"]["jobs"] == 2
     assert "Measured under parallel load" in (out / "report.md").read_text()

@@ -1,5 +1,6 @@
 """The report renders from a stored small run, with every figure and section."""
 
+import json
 import shutil
 from pathlib import Path
 
@@ -49,3 +50,17 @@ def test_track_command_validates_and_draws(tmp_path, capsys):
     assert main(["track", str(bad), "--out", str(tmp_path / "x.png")]) == 2
     assert "does not close" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_report_says_which_cases_were_guarded_and_why(run_dir):
+    path = run_dir / "results.json"
+    doc = json.loads(path.read_text())
+    case = next(c for c in doc["cases"] if c["id"] == "lmpc/piqp/hot/default/safe")
+    case["guarded"] = "a step gave no answer within 30 s (lap 1, after 200 solves sent)"
+    path.write_text(json.dumps(doc))
+    assert main(["report", str(run_dir)]) == 0
+    text = (run_dir / "report.md").read_text()
+    assert "| lmpc/piqp/hot/default/safe | ok (guarded) | 1 |" in text
+    assert ("- lmpc/piqp/hot/default/safe: a step gave no answer within 30 s (lap 1, after "
+            "200 solves sent)") in text
+    assert text.count("(guarded)") == 1  # the stored run's other cases were not

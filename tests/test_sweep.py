@@ -94,21 +94,21 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
 
 
-def test_a_crashing_point_takes_only_itself_down_on_the_local_pool(tmp_path):
-    from test_isolation import FAULTS, faulty
+def test_a_crashing_point_takes_only_itself_down_on_the_local_pool(tmp_path, guard_marked):
+    from test_isolation import _kill_the_worker, faulty
 
-    register(faulty("t-abort", FAULTS["t-abort"]))
+    register(faulty("t-kill", _kill_the_worker))  # it kills its worker, guarded or not
     try:
         run_crashing_sweep(tmp_path)
     finally:
-        unregister("t-abort")
+        unregister("t-kill")
 
 
 def run_crashing_sweep(tmp_path):
-    grid = GRID.replace('solvers = ["piqp", "osqp"]', 'solvers = ["t-abort", "piqp"]')
+    grid = GRID.replace('solvers = ["piqp", "osqp"]', 'solvers = ["t-kill", "piqp"]')
     assert main(["sweep", str(sweep_file(tmp_path, grid)), "--jobs", "2", "--out",
                  str(tmp_path / "out")]) == 0
     cases = {c["id"]: c for c in load_results(tmp_path / "out")["cases"]}
     statuses = {(c["solver"], c["params"]["horizon"]): c["status"] for c in cases.values()}
-    assert statuses == {("t-abort", 10): "crashed", ("t-abort", 20): "crashed",
+    assert statuses == {("t-kill", 10): "crashed", ("t-kill", 20): "crashed",
                         ("piqp", 10): "ok", ("piqp", 20): "ok"}
