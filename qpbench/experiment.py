@@ -267,7 +267,7 @@ def _fly(  # type: ignore[no-untyped-def]
     with contextlib.closing(backend):  # a guard's process ends with the case
         if case.controller == "mpc":
             params = MPCParameters(formulation, world.waypoints, margin=form.margin)  # type: ignore[arg-type]
-            controller = RecedingController(params, backend, recorder=recorder)  # type: ignore[arg-type]
+            controller = RecedingController(params, backend, recorder=recorder)
             yield fly(controller), controller.records
             return
         previous = world.lqr_lap

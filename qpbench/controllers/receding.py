@@ -26,7 +26,7 @@ from formulations.qp import QPUpdate, WarmStart
 from formulations.receding import RecedingQP
 from qpbench.errors import QPBenchError
 from qpbench.metrics import ResidualChecker, Residuals
-from qpbench.solvers import Backend, SolveResult, Status
+from qpbench.solvers import SolveResult, Status
 
 SOLVE_FIELDS = (
     "step", "status", "ok", "reason", "streak", "iterations", "setup_ns", "update_ns",
@@ -58,6 +58,17 @@ class StepParameters(Protocol):
         """A known solution to start from before any solve succeeded, if there is one."""
 
 
+class Solver(Protocol):
+    """What the controller asks of a backend (:class:`Backend`, or one in a guard process)."""
+
+    @property
+    def accept_tolerance(self) -> float:
+        """The relative residual within which a solution is accepted."""
+
+    def solve(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
+        """Solve the step's QP, whose values the formulation has written."""
+
+
 class Recorder(Protocol):
     """Keeps the QP sequence (:class:`qpbench.trace.TraceRecorder`)."""
 
@@ -69,7 +80,7 @@ class RecedingController:
     """Solve, check and apply the first input, one QP per step."""
 
     def __init__(
-        self, params: StepParameters, backend: Backend, tolerance: float | None = None,
+        self, params: StepParameters, backend: Solver, tolerance: float | None = None,
         recorder: Recorder | None = None,
     ) -> None:
         self.params = params

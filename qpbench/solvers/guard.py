@@ -60,6 +60,11 @@ class GuardedBackend:
             raise AttributeError(name)  # not the guarded backend's (and no recursion)
         return getattr(self.backend, name)
 
+    @property
+    def accept_tolerance(self) -> float:
+        """The guarded backend's tolerance."""
+        return self.backend.accept_tolerance
+
     def solve(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
         """Solve in the child; a late or lost answer becomes a failed solve."""
         _, conn = self._child or self._start()
