@@ -10,7 +10,8 @@ solve is a setup (a hot workspace is lost with its process). A solve that kills 
 process (a segfault, an abort) ends as ``error`` in the same way, and the case goes on.
 
 The limit is a safety net, not a stopping rule: a solve that answers within it is never
-touched, so for every solver that returns, results do not depend on the machine's speed.
+touched, so while every solve returns well within the limit, results do not depend on the
+machine's speed.
 The child times the backend call itself (:attr:`SolveResult.call_ns`); the round trip
 through the pipe is the harness's own time. Processes are forked, so the guard exists
 where ``os.fork`` does (Linux, macOS).
