@@ -143,6 +143,7 @@ class CaseWorker:
         """Start the case again from the beginning, each solve in a guard process."""
         where = f"lap {len(self.laps) + 1}, after {len(self.unfinished)} solves sent"
         self.guarded = f"{why} ({where}); the case was flown again with guarded solves"
+        self.receiver.close()
         self._start(replace(self.options, guarded=True))
 
 
