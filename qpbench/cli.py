@@ -123,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--case-timeout", type=opt.positive_float, default=CASE_TIMEOUT_S,
                      metavar="S", help="wall-clock limit of one point on the local pool "
                                        f"(default {CASE_TIMEOUT_S:g})")
+    swp.add_argument("--solve-timeout", type=opt.positive_float, default=SOLVE_LIMIT_S,
+                     metavar="S", help="on the local pool, a step longer than S seconds gets "
+                                       "its point flown again with guarded solves "
+                                       f"(default {SOLVE_LIMIT_S:g})")
     trk = sub.add_parser("track", help="validate a track file and draw it (PNG)")
     trk.add_argument("file", help="a TOML track file or a bundled track name")
     trk.add_argument("--out", type=Path, default=None,
@@ -177,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "sweep":
             return sweep_command(args.file, args.out, argv, args.jobs, args.scheduler,
                                  opt.settings(args.set), args.overwrite, print,
-                                 args.case_timeout)
+                                 args.case_timeout, args.solve_timeout)
         if args.command == "replay":
             return run_replay(args.trace, args.out, argv, opt.solvers(args.solvers),
                               opt.choices(args.modes, MODES, "modes"),

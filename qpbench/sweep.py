@@ -40,6 +40,7 @@ from typing import Any
 from qpbench.errors import ConfigError, QPBenchError
 from qpbench.experiment import CONTROLLERS, Case, CaseRun, RunOptions, run_case, solve_summary
 from qpbench.solvers import MODES, PROFILES, resolve
+from qpbench.solvers.guard import SOLVE_LIMIT_S
 from qpbench.track import load_track
 from qpbench.world import CONSTRAINTS, World
 
@@ -152,12 +153,13 @@ def _world(track: str, horizon: int, safe_set_points: int) -> World:
 
 
 def run_point(point: Point, settings: dict[str, dict[str, Any]],
-              timeout_s: float | None = None) -> CaseRun:
+              timeout_s: float | None = None, solve_limit_s: float = SOLVE_LIMIT_S) -> CaseRun:
     """Fly one point (in a worker); its results entry carries the point's parameters.
 
     With ``timeout_s`` the point runs in its own child process under that wall-clock
     limit, so a solver that crashes takes only its point down (local pool workers can
-    have children; Dask's cannot, and Dask itself reports a worker that died).
+    have children; Dask's cannot, and Dask itself reports a worker that died), and a
+    step longer than ``solve_limit_s`` gets the point flown again guarded.
     """
     from threadpoolctl import threadpool_limits
 
@@ -165,7 +167,7 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]],
 
     with threadpool_limits(limits=1):
         world = _world(point.track, point.horizon, point.safe_set_points)
-        options = RunOptions(laps=point.laps, settings=settings)
+        options = RunOptions(laps=point.laps, settings=settings, solve_limit_s=solve_limit_s)
         if timeout_s is None:
             run = run_case(world, point.case, options)
         else:
@@ -177,13 +179,15 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]],
 
 
 def execute(points: list[Point], settings: dict[str, dict[str, Any]], jobs: int,
-            scheduler: str | None, on_done: Any, timeout_s: float = 3600.0) -> None:
+            scheduler: str | None, on_done: Any, timeout_s: float = 3600.0,
+            solve_limit_s: float = SOLVE_LIMIT_S) -> None:
     """Run every point, handing each finished :class:`CaseRun` to ``on_done``."""
     if scheduler is not None:
         _on_dask(points, settings, scheduler, on_done)
         return
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        futures = {pool.submit(run_point, p, settings, timeout_s): p for p in points}
+        futures = {pool.submit(run_point, p, settings, timeout_s, solve_limit_s): p
+                   for p in points}
         for future in as_completed(futures):
             on_done(futures[future], _result(future, futures[future]))
 
@@ -220,7 +224,8 @@ def _result(future: Any, point: Point) -> CaseRun:
 
 def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: str | None,
                   settings: dict[str, dict[str, Any]], overwrite: bool,
-                  say: Callable[[str], None], timeout_s: float = 3600.0) -> int:
+                  say: Callable[[str], None], timeout_s: float = 3600.0,
+                  solve_limit_s: float = SOLVE_LIMIT_S) -> int:
     """``qpbench sweep FILE``: run the grid, write results as points finish, then the report."""
     from qpbench.controllers.receding import SOLVE_FIELDS
     from qpbench.report import write_report
@@ -245,6 +250,6 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
               + (f" ({run.entry['error']})" if run.entry["error"] else ""))
 
     say(f"{len(points)} points on {where}")
-    execute(points, settings, jobs, scheduler, done, timeout_s)
+    execute(points, settings, jobs, scheduler, done, timeout_s, solve_limit_s)
     say(f"wrote {writer.results_path}; report: {write_report(out)}")
     return 0

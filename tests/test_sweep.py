@@ -112,3 +112,24 @@ def run_crashing_sweep(tmp_path):
     statuses = {(c["solver"], c["params"]["horizon"]): c["status"] for c in cases.values()}
     assert statuses == {("t-kill", 10): "crashed", ("t-kill", 20): "crashed",
                         ("piqp", 10): "ok", ("piqp", 20): "ok"}
+
+
+def test_a_hung_point_is_flown_again_guarded_on_the_local_pool(tmp_path):
+    from test_isolation import _hang, faulty
+
+    register(faulty("t-hang-late", _hang, after=250))  # solve 250 of each process hangs
+    try:
+        grid = GRID.replace('solvers = ["piqp", "osqp"]', 'solvers = ["t-hang-late", "piqp"]')
+        assert main(["sweep", str(sweep_file(tmp_path, grid)), "--jobs", "2",
+                     "--solve-timeout", "2", "--out", str(tmp_path / "out")]) == 0
+    finally:
+        unregister("t-hang-late")
+    cases = {(c["solver"], c["params"]["horizon"]): c
+             for c in load_results(tmp_path / "out")["cases"]}
+    for horizon in (10, 20):
+        hung, piqp = cases["t-hang-late", horizon], cases["piqp", horizon]
+        assert hung["status"] == "ok" and hung["guarded"].startswith(
+            "a step gave no answer within 2 s")
+        assert hung["solves"]["failed"] == 1  # the one solve the guard stopped
+        assert hung["laps"][0]["lap_time_s"] == piqp["laps"][0]["lap_time_s"]
+        assert piqp["guarded"] is None
