@@ -94,6 +94,7 @@ class CaseWorker:
         if outcome is None:
             return None
         self.receiver.close()
+        outcome.guarded = self.guarded
         return collect(self.case, outcome, self.options)
 
     def _outcome(self, wait_s: float) -> CaseOutcome | None:
@@ -103,7 +104,7 @@ class CaseWorker:
                 _stop(self.process)
                 return CaseOutcome(self.laps, "timeout", f"no end within {self.timeout_s:g} s: "
                                    f"the worker was killed after {len(self.laps)} lap(s)",
-                                   unfinished=self.unfinished, guarded=self.guarded)
+                                   unfinished=self.unfinished)
             if self._overdue():
                 _stop(self.process)
                 self._guard_again(f"a step gave no answer within {self.options.solve_limit_s:g} s")
@@ -118,12 +119,11 @@ class CaseWorker:
                 if killed and not self.options.guarded:
                     self._guard_again(outcome.error or "the worker died")
                     continue
-                outcome.guarded = self.guarded
                 return outcome
             if message[0] == "done":
                 _, status, error, recorder, unfinished = message
                 self.process.join(timeout=10)
-                return CaseOutcome(self.laps, status, error, recorder, unfinished, self.guarded)
+                return CaseOutcome(self.laps, status, error, recorder, unfinished)
             if message[0] == "rows":
                 self.unfinished.extend(message[1])
                 wait_s = 0.0
