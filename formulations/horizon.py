@@ -172,49 +172,40 @@ class Horizon:
             self.eta.view(q)[:] = self.slack.weight
 
     def bind(self, positions: dict[str, np.ndarray]) -> None:
-        """Keep where in ``A.data`` the track normals live, once the pattern is built."""
-        pos = positions["track_normals"]  # (N, rows_per_step, 3)
-        self._normal_pos = [np.ascontiguousarray(pos[:, :TRACK_PAIRS])]
-        if self.slack.kind == "exact":  # the upper rows repeat the normals
-            self._normal_pos.append(np.ascontiguousarray(pos[:, TRACK_PAIRS:]))
-        self._initial = self.initial.slice
-        nx, nu = self.model.nx, self.model.nu
-        self._last = np.r_[self.x.stop - nx : self.x.stop, self.u.stop - nu : self.u.stop]
-        self._last_state = slice(self.x.stop - nx, self.x.stop)
-        self._AB = np.hstack([self.model.A, self.model.B])
+        """Keep the index maps of the per-step writes, once the pattern is built.
 
-    def write_step(
-        self, x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-        l: np.ndarray, u: np.ndarray, A_data: np.ndarray,
-    ) -> None:
-        """Write one step's initial state and track hyperplanes.
-
-        ``normals`` is (N, 2, 3) and ``lower``/``upper`` (N, 2): the rows for the
-        predicted states x_1 ... x_N, in that order.
+        ``maps`` are the horizon's arguments of :func:`formulations.kernels.write_horizon`:
+        the initial-state rows, the rows taking the track's lower and upper bounds, and
+        where the normals live in ``A.data`` (the exact form repeats them in its upper rows).
         """
+        pos = positions["track_normals"]  # (N, rows_per_step, 3)
+        normal_pos = [pos[:, :TRACK_PAIRS]]
+        track = self.track.index()
+        lower_rows = upper_rows = track[:, :TRACK_PAIRS]
+        if self.slack.kind == "exact":
+            normal_pos.append(pos[:, TRACK_PAIRS:])
+            upper_rows = track[:, TRACK_PAIRS:]
+        self.maps = tuple(np.ascontiguousarray(a, dtype=np.int64) for a in (
+            self.initial.index()[0], lower_rows, upper_rows, np.stack(normal_pos)))
+        nx, nu = self.model.nx, self.model.nu
+        self.last_vars = np.r_[self.x.stop - nx : self.x.stop, self.u.stop - nu : self.u.stop]
+        self.last_state = self.x.stop - nx
+        self.AB = np.hstack([self.model.A, self.model.B])
+
+    def check_step(
+        self, x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> None:
+        """Raise ``ValueError`` unless one step's state and track rows have their shapes."""
         expected = (self.N, TRACK_PAIRS, 3)
-        if normals.shape != expected or lower.shape != expected[:2]:
-            raise ValueError(f"track normals must be {expected} and bounds {expected[:2]}, "
-                             f"got {normals.shape} and {lower.shape}")
-        l[self._initial] = x0
-        u[self._initial] = x0
-        track_l, track_u = self.track.view(l), self.track.view(u)
-        if self.slack.kind == "quadratic":
-            track_l[:] = lower
-            track_u[:] = upper
-        else:
-            track_l[:, :TRACK_PAIRS] = lower
-            track_u[:, TRACK_PAIRS:] = upper
-        for pos in self._normal_pos:
-            A_data[pos] = normals
+        if (x0.shape != (self.model.nx,) or normals.shape != expected
+                or lower.shape != expected[:2] or upper.shape != expected[:2]):
+            raise ValueError(f"x0 must be ({self.model.nx},), track normals {expected} and "
+                             f"bounds {expected[:2]}, got {x0.shape}, {normals.shape}, "
+                             f"{lower.shape} and {upper.shape}")
 
     def shifted_variable_blocks(self) -> list[Block]:
         """Variable blocks indexed by prediction step, which shift with the solution."""
         return [self.x, self.u, self.eta]
-
-    def predict_last(self, z: np.ndarray, out: np.ndarray) -> None:
-        """Write into ``out``'s last state the model's step from ``z``'s last state and input."""
-        out[self._last_state] = self._AB @ z[self._last] + self.model.C
 
     def shifted_row_blocks(self) -> list[Block]:
         """Row blocks indexed by prediction step, whose duals shift with the solution."""

@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from formulations.horizon import Horizon
+from formulations.kernels import write_lmpc
 from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate
 from formulations.receding import RecedingQP
 
@@ -32,6 +33,8 @@ class LMPCFormulation(RecedingQP):
             raise ValueError(f"LMPCFormulation.Q_mu must be a diagonal {(nx, nx)} matrix")
         self.K, self.Q_mu = K, Q_mu
         super().__init__(horizon)
+        self._safe_set_pos = np.ascontiguousarray(self._positions["safe_set"])  # (K, nx)
+        self._lambda_vars = self.lam.index()[0]
 
     def _add_blocks(self, layout: LayoutBuilder) -> None:
         nx = self.horizon.model.nx
@@ -76,23 +79,12 @@ class LMPCFormulation(RecedingQP):
         if safe_set.shape != (self.K, nx) or cost_to_go.shape != (self.K,):
             raise ValueError(f"safe set must be {(self.K, nx)} with cost {(self.K,)}, "
                              f"got {safe_set.shape} and {cost_to_go.shape}")
-        qp, h = self.qp, self.horizon
-        h.write_step(x0, normals, lower, upper, qp.l, qp.u, self._A_data)
-        self._A_data[self._positions["safe_set"]] = -safe_set
-        self.lam.view(qp.q)[0] = cost_to_go
-        return self._emit()
+        self.horizon.check_step(x0, normals, lower, upper)
+        return QPUpdate(*write_lmpc(
+            x0, normals, lower, upper, *self.horizon.maps, safe_set, cost_to_go,
+            self._safe_set_pos, self._lambda_vars, *self._write_args(),
+        ))
 
-    def _shift_extra(self, z: np.ndarray, out: np.ndarray, advance: int) -> None:
-        """Shift lambda by ``advance`` safe-set points and renormalise it."""
-        lam, shifted = self.lam.view(z)[0], self.lam.view(out)[0]
-        keep = max(lam.size - abs(advance), 0)
-        shifted[:] = 0.0
-        if advance >= 0:
-            shifted[:keep] = lam[advance : advance + keep]
-        else:
-            shifted[-advance:] = lam[:keep]
-        total = shifted.sum()
-        if total > 0:
-            shifted /= total
-        else:
-            shifted[:] = 1.0 / lam.size
+    def _simplex(self) -> np.ndarray:
+        """Lambda: it moves with the safe set (``advance`` places) and is renormalised."""
+        return self.lam.index()[0]

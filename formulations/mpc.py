@@ -15,6 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from formulations.horizon import Horizon
+from formulations.kernels import write_mpc
 from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate
 from formulations.receding import RecedingQP
 
@@ -38,6 +39,10 @@ class MPCFormulation(RecedingQP):
         self.Q, self.R, self.u_ref = Q, R, u_ref
         self.P_terminal, self.Q_mu = (P_terminal + P_terminal.T) / 2, Q_mu
         super().__init__(horizon)
+        self._stage_weight = -2.0 * np.diag(self.Q)
+        self._terminal_weight = -2.0 * self.P_terminal
+        self._state_vars = horizon.x.index()
+        self._terminal_rows = self.terminal.index()[0]
 
     def _add_blocks(self, layout: LayoutBuilder) -> None:
         nx = self.horizon.model.nx
@@ -68,14 +73,10 @@ class MPCFormulation(RecedingQP):
         upper: np.ndarray,
     ) -> QPUpdate:
         """Write one step: the state, the target and the track hyperplanes."""
-        qp, h = self.qp, self.horizon
-        h.write_step(x0, normals, lower, upper, qp.l, qp.u, self._A_data)
-        xq = h.x.view(qp.q)
-        xq[:-1] = -2.0 * self.Q @ x_f
-        xq[-1] = -2.0 * self.P_terminal @ x_f
-        self.terminal.view(qp.l)[0] = x_f
-        self.terminal.view(qp.u)[0] = x_f
-        return self._emit()
-
-    def _shift_extra(self, z: np.ndarray, out: np.ndarray, advance: int) -> None:
-        pass  # mu keeps its value
+        self.horizon.check_step(x0, normals, lower, upper)
+        if x_f.shape != (self.horizon.model.nx,):
+            raise ValueError(f"x_f must be ({self.horizon.model.nx},), got {x_f.shape}")
+        return QPUpdate(*write_mpc(
+            x0, normals, lower, upper, *self.horizon.maps, x_f, self._stage_weight,
+            self._terminal_weight, self._state_vars, self._terminal_rows, *self._write_args(),
+        ))

@@ -11,7 +11,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from formulations.horizon import Horizon
-from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
+from formulations.kernels import shift
+from formulations.qp import Block, LayoutBuilder, PatternBuilder, SparseQP, WarmStart
 
 
 class RecedingQP:
@@ -37,6 +38,8 @@ class RecedingQP:
         P = self._cost(q)
         self.qp = SparseQP(P, q, A, l, u, self.layout, A_changing)
         self._A_data = A.data  # updates write straight into the QP's pattern
+        self._simplex_vars = np.ascontiguousarray(self._simplex(), dtype=np.int64)
+        self._no_y = np.zeros(0)
         self._primal_shift = _shift_index(n, horizon.shifted_variable_blocks())
         self._dual_shift = _shift_index(m, horizon.shifted_row_blocks())
 
@@ -56,10 +59,16 @@ class RecedingQP:
     def _cost(self, q: np.ndarray) -> sp.csc_matrix:
         raise NotImplementedError
 
-    def _shift_extra(self, z: np.ndarray, out: np.ndarray, advance: int) -> None:
-        raise NotImplementedError
+    def _simplex(self) -> np.ndarray:
+        """Variables of the block that shifts with the safe set, renormalised (none here)."""
+        return np.zeros(0, dtype=np.int64)
 
     # --- shared machinery ----------------------------------------------------------
+    def _write_args(self) -> tuple[np.ndarray, ...]:
+        """The QP's arrays in the order the write kernels end with."""
+        qp = self.qp
+        return qp.q, qp.l, qp.u, self._A_data, qp.A_changing
+
     def _diagonal_P(self, diag: np.ndarray, dense: list[tuple[Block, np.ndarray]]) -> sp.csc_matrix:
         """Upper-triangular ``P`` from a diagonal and dense blocks (``2 x`` the weights)."""
         n = self.layout.n
@@ -74,22 +83,20 @@ class RecedingQP:
         pattern.add("diag", keep, keep, diag[keep])
         return pattern.build()[0]
 
-    def _emit(self) -> QPUpdate:
-        """Copies of this step's vectors and changing ``A`` values (``self.qp`` is current)."""
-        qp = self.qp
-        return QPUpdate(qp.q.copy(), qp.l.copy(), qp.u.copy(), self._A_data[qp.A_changing])
-
     def warm_start(self, z: np.ndarray, y: np.ndarray | None = None, advance: int = 0) -> WarmStart:
         """The previous solution shifted one step; duals shifted likewise when given.
 
         Blocks indexed by prediction step move one step forward and repeat their last
         entry, except the last state, which is the model's step from the last state and
-        input. ``advance`` is how many points the LMPC safe set moved along the previous lap.
+        input. ``advance`` is how many points the LMPC safe set moved along the previous
+        lap: its weights move back by as many places and are renormalised. One compiled
+        call (:func:`formulations.kernels.shift`).
         """
-        x = z[self._primal_shift]
-        self.horizon.predict_last(z, x)
-        self._shift_extra(z, x, advance)
-        return WarmStart(x, None if y is None else y[self._dual_shift])
+        h = self.horizon
+        x, y_shifted = shift(z, self._no_y if y is None else y, self._primal_shift,
+                             self._dual_shift, h.AB, h.model.C, h.last_vars, h.last_state,
+                             self._simplex_vars, advance)
+        return WarmStart(x, None if y is None else y_shifted)
 
     def states(self, z: np.ndarray) -> np.ndarray:
         """Planned states x_0 ... x_N of a solution, (N+1, nx)."""

@@ -1,0 +1,140 @@
+r"""Compiled per-step writes and the warm-start shift of the receding-horizon QPs.
+
+A closed-loop step writes some two thousand values into its QP, copies the changed ones
+out as the step's :class:`~formulations.qp.QPUpdate` and shifts the last solution into a
+hint. Written as NumPy statements that is a dozen or two array calls of a microsecond or
+more each (several, once a solver has run between two steps and evicted the interpreter
+from the caches), which was most of the harness's time per step. Each kernel here does one
+formulation's whole job in one call, from index maps the formulation computes when it is
+built; the formulas are the ones in :mod:`formulations.horizon`, :mod:`formulations.mpc`
+and :mod:`formulations.lmpc`, and the tests check the values against hand-built QPs.
+
+Index maps name positions: ``*_rows`` in ``l``/``u``, ``*_vars`` in ``q`` or a solution,
+``*_pos`` in ``A.data``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def write_horizon(
+    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
+    normal_pos: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The initial-state rows and the track rows: ``x0``, the bounds and the normals.
+
+    ``normals`` is (N, 2, 3), ``lower``/``upper`` (N, 2); ``normal_pos`` (R, N, 2, 3) holds
+    each of the R copies of the normals (the exact form repeats them in its upper rows).
+    """
+    for i in range(x0.size):
+        l[initial_rows[i]] = x0[i]
+        u[initial_rows[i]] = x0[i]
+    for k in range(lower.shape[0]):
+        for p in range(lower.shape[1]):
+            l[lower_rows[k, p]] = lower[k, p]
+            u[upper_rows[k, p]] = upper[k, p]
+    for r in range(normal_pos.shape[0]):
+        for k in range(normals.shape[0]):
+            for p in range(normals.shape[1]):
+                for c in range(normals.shape[2]):
+                    A_data[normal_pos[r, k, p, c]] = normals[k, p, c]
+
+
+@njit(cache=True)
+def emit(
+    q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Copies of ``q``, ``l``, ``u`` and of the changing entries of ``A.data``, in order."""
+    A_values = np.empty(A_changing.size)
+    for i in range(A_changing.size):
+        A_values[i] = A_data[A_changing[i]]
+    return q.copy(), l.copy(), u.copy(), A_values
+
+
+@njit(cache=True)
+def write_lmpc(
+    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
+    normal_pos: np.ndarray, safe_set: np.ndarray, cost_to_go: np.ndarray,
+    safe_set_pos: np.ndarray, lambda_vars: np.ndarray,
+    q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """LMPC's step: the horizon's rows, ``-X_SS`` in the terminal rows, ``Q_SS`` in ``q``."""
+    write_horizon(x0, normals, lower, upper, initial_rows, lower_rows, upper_rows,
+                  normal_pos, l, u, A_data)
+    for j in range(safe_set.shape[0]):
+        for i in range(safe_set.shape[1]):
+            A_data[safe_set_pos[j, i]] = -safe_set[j, i]
+        q[lambda_vars[j]] = cost_to_go[j]
+    return emit(q, l, u, A_data, A_changing)
+
+
+@njit(cache=True)
+def write_mpc(
+    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
+    normal_pos: np.ndarray, x_f: np.ndarray, stage_weight: np.ndarray,
+    terminal_weight: np.ndarray, state_vars: np.ndarray, terminal_rows: np.ndarray,
+    q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """MPC's step: the horizon's rows, the target's gradient in ``q``, the terminal rows.
+
+    ``stage_weight`` is the diagonal of ``-2 Q`` and ``terminal_weight`` the dense
+    ``-2 P``: the gradient of x_k is ``-2 Q x_f`` for k < N and ``-2 P x_f`` for x_N;
+    the terminal rows take ``x_f`` as both bounds.
+    """
+    write_horizon(x0, normals, lower, upper, initial_rows, lower_rows, upper_rows,
+                  normal_pos, l, u, A_data)
+    N, nx = state_vars.shape[0] - 1, x_f.size
+    for i in range(nx):
+        g = stage_weight[i] * x_f[i]
+        for k in range(N):
+            q[state_vars[k, i]] = g
+        acc = 0.0
+        for j in range(nx):
+            acc += terminal_weight[i, j] * x_f[j]
+        q[state_vars[N, i]] = acc
+        l[terminal_rows[i]] = x_f[i]
+        u[terminal_rows[i]] = x_f[i]
+    return emit(q, l, u, A_data, A_changing)
+
+
+@njit(cache=True)
+def shift(
+    z: np.ndarray, y: np.ndarray, primal_index: np.ndarray, dual_index: np.ndarray,
+    AB: np.ndarray, C: np.ndarray, last_vars: np.ndarray, last_state: int,
+    simplex_vars: np.ndarray, advance: int,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """The warm start: ``z`` and ``y`` gathered one step on, the last state predicted.
+
+    The gathers follow ``primal_index`` and ``dual_index`` (an empty ``y`` gives an empty
+    result). The last state becomes ``[A B] z[last_vars] + C``, written from position
+    ``last_state``. The simplex block (``simplex_vars``, empty for none) is shifted by
+    ``advance`` places, zero-filled, and renormalised to sum to one, or made uniform
+    when nothing of it is left.
+    """
+    x = np.empty(primal_index.size)
+    for i in range(primal_index.size):
+        x[i] = z[primal_index[i]]
+    for i in range(C.size):
+        acc = 0.0
+        for j in range(last_vars.size):
+            acc += AB[i, j] * z[last_vars[j]]
+        x[last_state + i] = acc + C[i]
+    K = simplex_vars.size
+    total = 0.0
+    for j in range(K):
+        source = j + advance
+        value = z[simplex_vars[source]] if 0 <= source < K else 0.0
+        x[simplex_vars[j]] = value
+        total += value
+    for j in range(K):
+        x[simplex_vars[j]] = x[simplex_vars[j]] / total if total > 0 else 1.0 / K
+    y_out = np.empty(y.size)
+    for i in range(y.size):
+        y_out[i] = y[dual_index[i]]
+    return x, y_out
