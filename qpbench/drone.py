@@ -13,6 +13,8 @@ from enum import IntEnum
 
 import numpy as np
 
+from qpbench.kernels import affine_step
+
 DT = 0.05
 """Seconds per step, as the paper counts lap time (steps x 0.05 s)."""
 
@@ -114,6 +116,13 @@ class DroneModel:
         u[U.THRUST] = -self.C[S.VX3] / self.B[S.VX3, U.THRUST]
         return u
 
-    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Advance one step: ``A x + B u + C``."""
-        return self.A @ x + self.B @ u + self.C
+    def step(self, x: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Advance one step: ``A x + B u + C``, into ``out`` when given.
+
+        One compiled call (:func:`qpbench.kernels.affine_step`): the plant steps once per
+        closed-loop step, so this is harness overhead.
+        """
+        if out is None:
+            out = np.empty(N_STATES)
+        affine_step(self.A, self.B, self.C, x, u, out)
+        return out

@@ -59,6 +59,7 @@ class ResidualChecker:
     def __init__(self, qp: SparseQP) -> None:
         self.qp = qp
         self._no_y = np.zeros(qp.m)
+        self._work = np.empty(qp.m + qp.n)
 
     def __call__(self, z: np.ndarray, y: np.ndarray | None) -> Residuals:
         """Residuals of primal ``z`` and duals ``y`` (``None`` when the solver gave none)."""
@@ -67,6 +68,6 @@ class ResidualChecker:
         r_p, r_d, gap, scale_p, scale_d, scale_g, objective = residuals(
             A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, qp.q, qp.l, qp.u,
             np.asarray(z, dtype=float), self._no_y if y is None else np.asarray(y, dtype=float),
-            y is not None,
+            y is not None, self._work,
         )
         return Residuals(r_p, r_d, gap, r_p / scale_p, r_d / scale_d, gap / scale_g, objective)

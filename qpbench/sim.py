@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from qpbench.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel
+from qpbench.kernels import lap_step
 from qpbench.waypoints import Waypoints
 
 MAX_LAP_STEPS = 6000
@@ -120,40 +121,41 @@ def fly_lap(
     us = np.zeros((total, N_INPUTS))
     coords = np.zeros((total + 1, 3))
     progress = np.zeros(total + 1)
-    length, (half_l, half_n) = waypoints.length, waypoints.bound
+    length = waypoints.length
     controller.reset()
     hint, finish, reason = 0, None, ""
     coords[0] = waypoints.project_one(xs[0, POSITION], 0)[:3]
+    step = (*_bind_step(model, waypoints), limits.stall_steps, xs, us, coords, progress)
+    max_excursion, stall_m = limits.max_excursion_m, limits.stall_m
     k = 0
     while finish is None or k < finish + extra_steps:
         if finish is None and k >= limits.max_steps:
             reason = f"no finish within {k} steps"
             break
-        us[k] = controller.control(xs[k])
-        xs[k + 1] = model.step(xs[k], us[k])
-        s, e_l, e_n, hint = waypoints.project_one(xs[k + 1, POSITION], hint)
-        progress[k + 1] = progress[k] + (s - coords[k, 0] + length / 2) % length - length / 2
-        coords[k + 1] = (s, e_l, e_n)
+        u = controller.control(xs[k])
+        hint, flown, excursion, gain = lap_step(*step, k, u, hint)
         k += 1
         if finish is None:
-            if progress[k] >= length:
+            if flown >= length:
                 finish = k
-            else:
-                excursion = max(abs(e_l) - half_l, abs(e_n) - half_n)
-                reason = _lap_failure(limits, k, progress, excursion)
-                if reason:
-                    break
+            elif excursion > max_excursion or gain < stall_m:
+                reason = _lap_failure(limits, k, excursion)
+                break
     return _result(waypoints, xs[: k + 1], us[:k], coords[: k + 1], finish, k, reason)
 
 
-def _lap_failure(limits: LapLimits, k: int, progress: np.ndarray, excursion: float) -> str:
-    """Why the unfinished lap must end at step ``k``, or "" when it goes on."""
+def _bind_step(model: DroneModel, waypoints: Waypoints) -> tuple:
+    """The leading arguments of :func:`qpbench.kernels.lap_step`: plant and track tables."""
+    return (model.A, model.B, model.C, POSITION, waypoints.bound, *waypoints.search(),
+            *waypoints.geometry())
+
+
+def _lap_failure(limits: LapLimits, k: int, excursion: float) -> str:
+    """Why the unfinished lap ends at step ``k``: out of the tube, else stalled."""
     if excursion > limits.max_excursion_m:
         return f"left the tube by {excursion:.2f} m at step {k} (limit {limits.max_excursion_m} m)"
-    if k > limits.stall_steps and progress[k] - progress[k - limits.stall_steps] < limits.stall_m:
-        return (f"stalled: less than {limits.stall_m} m of progress in {limits.stall_steps} "
-                f"steps, at step {k}")
-    return ""
+    return (f"stalled: less than {limits.stall_m} m of progress in {limits.stall_steps} "
+            f"steps, at step {k}")
 
 
 def _result(

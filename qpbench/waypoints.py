@@ -5,8 +5,8 @@ centreline; a point is projected by finding its nearest waypoint and expressing
 :math:`p - p_j` in that waypoint's frame. Two refinements keep this fast and exact:
 
 * the nearest waypoint is searched in a short window around a hint (the last known
-  waypoint), with a k-d tree as the fallback when there is no hint or the window's
-  minimum sits on its edge, so no query scans the whole table;
+  waypoint); when there is no hint or the window's minimum sits on its edge, a k-d tree
+  answers (a single point's search scans the table instead, in the same compiled call);
 * on an arc the local coordinates are corrected by the arc's curvature (a closed form),
   so the inverse is exact inside a segment, not just to the waypoint spacing.
 
@@ -27,7 +27,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
 
 from qpbench.geometry import Centreline, frames
-from qpbench.kernels import project_at, project_many, window_nearest
+from qpbench.kernels import nearest_waypoint, project_many, project_near
 from qpbench.track import Track
 
 WAYPOINTS = 5000
@@ -115,24 +115,30 @@ class Waypoints:
         return index
 
     def nearest_one(self, point: np.ndarray, hint: int) -> int:
-        """Nearest waypoint of one point, searched around ``hint``."""
-        i = window_nearest(self._padded, self.window, self.count, point, hint)
-        return i if i >= 0 else int(self._tree.query(point)[1])
+        """Nearest waypoint of one point, searched around ``hint`` (all of them if need be)."""
+        return nearest_waypoint(self._padded, self.window, self.count, self.p, point, hint)
 
     # projection ----------------------------------------------------------------------
     def project(self, points: np.ndarray, hint: np.ndarray | None = None) -> TrackCoords:
         """Track coordinates of points (n, 3), exact inside a segment."""
         points = np.atleast_2d(np.asarray(points, dtype=float))
         i = self.nearest(points, hint)
-        out = project_many(*self._geometry(), np.ascontiguousarray(points), i.astype(np.int64))
+        out = project_many(*self.geometry(), np.ascontiguousarray(points), i.astype(np.int64))
         return TrackCoords(out[:, 0], out[:, 1], out[:, 2], i)
 
     def project_one(self, point: np.ndarray, hint: int) -> tuple[float, float, float, int]:
-        """Track coordinates ``(s, e_l, e_n, index)`` of one point, searched around ``hint``."""
-        i = self.nearest_one(point, hint)
-        return (*project_at(*self._geometry(), point, i), i)
+        """Track coordinates ``(s, e_l, e_n, index)`` of one point, searched around ``hint``.
 
-    def _geometry(self) -> tuple:
+        One compiled call (:func:`qpbench.kernels.project_near`): the simulation and MPC
+        project the drone at every step.
+        """
+        return project_near(*self.search(), *self.geometry(), point, hint)
+
+    def search(self) -> tuple:
+        """The tables the hinted search reads (see :func:`qpbench.kernels.window_nearest`)."""
+        return self._padded, self.window, self.count
+
+    def geometry(self) -> tuple:
         """The tables the projection kernels read (see :func:`qpbench.kernels.project_at`)."""
         return (self.p, self.frame_t, self.s, self.kappa, self._segment, self._neighbour,
                 self.length)

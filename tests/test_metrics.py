@@ -77,6 +77,14 @@ def test_no_duals_are_not_credited(world):
     assert res.primal > 0
 
 
+SETTINGS = {"proxsuite": {"default_rho": 0.01, "max_iter": 200, "max_iter_in": 200,
+                          "update_preconditioner": True}}
+"""The settings the README gives for ProxQP. At its shipped ones its solve of the safe
+form's QP hangs on the data's last bits: with the states scaled by 1 +- 1e-15 it took
+1175 to 2225 iterations, and once did not return in 15 s (the hang of upstream issue
+#63). With these it took 407 to 518 in the same six runs."""
+
+
 @pytest.mark.parametrize("name", ["osqp", "piqp", "clarabel", "proxsuite"])
 @pytest.mark.parametrize("form", ["paper", "safe"])
 def test_residuals_of_real_solves_match_qpsolvers(world, form, name):
@@ -86,7 +94,8 @@ def test_residuals_of_real_solves_match_qpsolvers(world, form, name):
         pytest.skip(f"{name} is not installed")
     qp = lmpc_qp(world, form)
     update = QPUpdate(qp.q.copy(), qp.l.copy(), qp.u.copy(), qp.A.data[qp.A_changing])
-    result = make_backend(name, qp, mode="cold").solve(update, None)
+    backend = make_backend(name, qp, mode="cold", settings=SETTINGS.get(name, {}))
+    result = backend.solve(update, None)
     assert result.x is not None and result.y is not None
     sol = qpsolvers_solution(qp, result.x, result.y)
     res = ResidualChecker(qp)(result.x, result.y)
