@@ -81,16 +81,16 @@ class MPCParameters:
         """MPC has no plan before its first solve."""
         return None
 
-    def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
-        """Write x(t), the target and the tube about the shifted plan."""
+    def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
+        """Write x(t), the target and the tube about the last solution's shifted plan."""
         wp = self.waypoints
         s, _, _, self._drone_hint = wp.project_one(x[POSITION], self._drone_hint)
         x_f = np.zeros(N_STATES)
         x_f[POSITION] = wp.centreline.evaluate(np.array([s + self.lead]))[0][0]
-        if plan is None:
+        if previous is None:
             tube = self.tube.at(np.broadcast_to(x[POSITION], (self.N, 3)))
         else:
-            tube = self.tube.about(plan)
+            tube = self.tube.about(self.formulation.states(previous))
         return self.formulation.update(x, x_f, tube.normals, tube.lower, tube.upper), 0
 
 

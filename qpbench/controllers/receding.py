@@ -51,8 +51,11 @@ class StepParameters(Protocol):
     def reset(self) -> None:
         """Prepare for a lap from rest at the origin."""
 
-    def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
-        """Write this step's values; return the update and how far the safe set moved."""
+    def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
+        """Write this step's values; return the update and how far the safe set moved.
+
+        ``previous`` is the solution applied at the last step (None before the first).
+        """
 
     def initial_plan(self) -> np.ndarray | None:
         """A known solution to start from before any solve succeeded, if there is one."""
@@ -92,7 +95,9 @@ class RecedingController:
         self.checker = ResidualChecker(self.formulation.qp)
         self._n, self._m = self.formulation.qp.n, self.formulation.qp.m
         self.records: list[tuple] = []
-        self._x0 = self.formulation.horizon.x.view(np.arange(self.formulation.qp.n))[0]
+        h = self.formulation.horizon
+        self._x0 = slice(h.x.start, h.x.start + h.model.nx)
+        self._u0 = slice(h.u.start, h.u.start + h.model.nu)
         self.reset()
 
     def reset(self) -> None:
@@ -111,7 +116,7 @@ class RecedingController:
     def control(self, x: np.ndarray) -> np.ndarray:
         """Solve this step's QP and return its first input."""
         t0 = time.perf_counter_ns()
-        update, advance = self.params.write(x, self.plan)
+        update, advance = self.params.write(x, self._z)
         if self._z is not None:
             hint: WarmStart | None = self.formulation.warm_start(self._z, self._y, advance)
         else:
@@ -139,7 +144,7 @@ class RecedingController:
             self._z, self._y, self._streak = hint.x, hint.y, self._streak + 1
         else:
             raise CaseStopped(f"first solve failed ({reason}) with no plan to fall back on")
-        u = self.formulation.inputs(self._z)[0].copy()  # type: ignore[arg-type]
+        u = self._z[self._u0].copy()  # type: ignore[index]
         t3 = time.perf_counter_ns()
         # a guard process times the call itself; its round trip is the harness's own time
         call = t2 - t1 if result.call_ns is None else result.call_ns

@@ -74,6 +74,8 @@ class LMPCParameters:
         self.formulation = formulation
         self.safe_set = safe_set
         self.N, self.K = N, K
+        self._last_start = len(safe_set) - max(K, N + 1)
+        """The last start whose K points and N track rows lie within the safe set."""
         self.reset()
 
     def reset(self) -> None:
@@ -95,18 +97,16 @@ class LMPCParameters:
         f.mu.view(z)[0] = ss.states[s + self.N] - ss.states[s + end]
         return z
 
-    def write(self, x: np.ndarray, plan: np.ndarray | None) -> tuple[QPUpdate, int]:
+    def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write x(t), the K safe-set points from the nearest, their cost and the tube."""
-        ss = self.safe_set
-        lo = max(self.start - SEARCH_BACK, 0)
-        hi = min(self.start + SEARCH_AHEAD, len(ss))
-        nearest = nearest_in_range(ss.positions, lo, hi, x[POSITION])
-        start = min(nearest, len(ss) - max(self.K, self.N + 1))
-        advance, self.start = start - self.start, start
-        window = slice(start, start + self.K)
-        track = slice(start + 1, start + 1 + self.N)
+        ss, tube, before = self.safe_set, self.safe_set.tube, self.start
+        lo = max(before - SEARCH_BACK, 0)
+        hi = min(before + SEARCH_AHEAD, len(ss.positions))
+        start = min(nearest_in_range(ss.positions, lo, hi, x[POSITION]), self._last_start)
+        self.start = start
+        window, track = slice(start, start + self.K), slice(start + 1, start + 1 + self.N)
         update = self.formulation.update(
             x, ss.states[window], ss.cost_to_go[window],
-            ss.tube.normals[track], ss.tube.lower[track], ss.tube.upper[track],
+            tube.normals[track], tube.lower[track], tube.upper[track],
         )
-        return update, advance
+        return update, start - before
