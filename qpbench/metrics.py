@@ -20,7 +20,7 @@ the gap by :math:`\max(1, \lvert z^\top Pz\rvert, \lvert q^\top z\rvert)`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -28,9 +28,12 @@ from formulations.qp import SparseQP
 from qpbench.kernels import residuals
 
 
-@dataclass(frozen=True)
-class Residuals:
-    """Absolute and relative primal residual, dual residual and duality gap."""
+class Residuals(NamedTuple):
+    """Absolute and relative primal residual, dual residual and duality gap.
+
+    Immutable like the frozen dataclasses elsewhere, but a named tuple: one is built per
+    solve inside the harness's timed step, and it builds in a third of the time.
+    """
 
     primal: float
     dual: float

@@ -168,10 +168,13 @@ class RecedingController:
                                    call_ns=result.call_ns)
         return result
 
+_FLOAT64 = np.dtype(np.float64)
+
+
 def _fits(v: object, size: int) -> bool:
     """Whether ``v`` is None or a float64 vector of ``size`` entries."""
     return v is None or (type(v) is np.ndarray and v.shape == (size,)
-                         and v.dtype == np.float64)
+                         and (v.dtype is _FLOAT64 or v.dtype == _FLOAT64))
 
 
 _EXPLAINED = (Status.ERROR, Status.TIME_LIMIT)
