@@ -187,10 +187,8 @@ class Horizon:
             upper_rows = track[:, TRACK_PAIRS:]
         self.maps = tuple(np.ascontiguousarray(a, dtype=np.int64) for a in (
             self.initial.index()[0], lower_rows, upper_rows, np.stack(normal_pos)))
-        nx, nu = self.model.nx, self.model.nu
-        self.last_vars = np.r_[self.x.stop - nx : self.x.stop, self.u.stop - nu : self.u.stop]
-        self.last_state = self.x.stop - nx
-        self.AB = np.hstack([self.model.A, self.model.B])
+        self.last_state = self.x.stop - self.model.nx
+        self.last_input = self.u.stop - self.model.nu
 
     def check_step(
         self, x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray

@@ -104,27 +104,43 @@ def write_mpc(
 
 
 @njit(cache=True)
+def affine_step(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, x: np.ndarray, u: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """``out = A x + B u + C``, each row summed in column order (x's, then u's).
+
+    The one affine step of the project: the warm start's predicted last state and the
+    simulation's plant (:mod:`qpbench.drone`) both take it, so they round alike.
+    """
+    for i in range(out.size):
+        acc = 0.0
+        for j in range(x.size):
+            acc += A[i, j] * x[j]
+        for j in range(u.size):
+            acc += B[i, j] * u[j]
+        out[i] = acc + C[i]
+
+
+@njit(cache=True)
 def shift(
     z: np.ndarray, y: np.ndarray, primal_index: np.ndarray, dual_index: np.ndarray,
-    AB: np.ndarray, C: np.ndarray, last_vars: np.ndarray, last_state: int,
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, last_state: int, last_input: int,
     simplex_vars: np.ndarray, advance: int,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """The warm start: ``z`` and ``y`` gathered one step on, the last state predicted.
 
     The gathers follow ``primal_index`` and ``dual_index`` (an empty ``y`` gives an empty
-    result). The last state becomes ``[A B] z[last_vars] + C``, written from position
-    ``last_state``. The simplex block (``simplex_vars``, empty for none) is shifted by
-    ``advance`` places, zero-filled, and renormalised to sum to one, or made uniform
-    when nothing of it is left.
+    result). The last state, from position ``last_state``, becomes the model's step
+    (:func:`affine_step`) from ``z``'s last state and its last input (from ``last_input``).
+    The simplex block (``simplex_vars``, empty for none) is shifted by ``advance`` places,
+    zero-filled, and renormalised to sum to one, or made uniform when nothing of it is left.
     """
     x = np.empty(primal_index.size)
     for i in range(primal_index.size):
         x[i] = z[primal_index[i]]
-    for i in range(C.size):
-        acc = 0.0
-        for j in range(last_vars.size):
-            acc += AB[i, j] * z[last_vars[j]]
-        x[last_state + i] = acc + C[i]
+    nx, nu = B.shape
+    affine_step(A, B, C, z[last_state : last_state + nx], z[last_input : last_input + nu],
+                x[last_state : last_state + nx])
     K = simplex_vars.size
     total = 0.0
     for j in range(K):

@@ -82,7 +82,7 @@ class LMPCFormulation(RecedingQP):
         self.horizon.check_step(x0, normals, lower, upper)
         return QPUpdate(*write_lmpc(
             x0, normals, lower, upper, *self.horizon.maps, safe_set, cost_to_go,
-            self._safe_set_pos, self._lambda_vars, *self._write_args(),
+            self._safe_set_pos, self._lambda_vars, *self._qp_arrays,
         ))
 
     def _simplex(self) -> np.ndarray:

@@ -78,5 +78,5 @@ class MPCFormulation(RecedingQP):
             raise ValueError(f"x_f must be ({self.horizon.model.nx},), got {x_f.shape}")
         return QPUpdate(*write_mpc(
             x0, normals, lower, upper, *self.horizon.maps, x_f, self._stage_weight,
-            self._terminal_weight, self._state_vars, self._terminal_rows, *self._write_args(),
+            self._terminal_weight, self._state_vars, self._terminal_rows, *self._qp_arrays,
         ))

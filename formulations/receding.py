@@ -37,7 +37,8 @@ class RecedingQP:
         self._constant_bounds(l, u)
         P = self._cost(q)
         self.qp = SparseQP(P, q, A, l, u, self.layout, A_changing)
-        self._A_data = A.data  # updates write straight into the QP's pattern
+        self._qp_arrays = (q, l, u, A.data, self.qp.A_changing)
+        """The QP's arrays, updated in place, in the order the write kernels end with."""
         self._simplex_vars = np.ascontiguousarray(self._simplex(), dtype=np.int64)
         self._no_y = np.zeros(0)
         self._primal_shift = _shift_index(n, horizon.shifted_variable_blocks())
@@ -64,11 +65,6 @@ class RecedingQP:
         return np.zeros(0, dtype=np.int64)
 
     # --- shared machinery ----------------------------------------------------------
-    def _write_args(self) -> tuple[np.ndarray, ...]:
-        """The QP's arrays in the order the write kernels end with."""
-        qp = self.qp
-        return qp.q, qp.l, qp.u, self._A_data, qp.A_changing
-
     def _diagonal_P(self, diag: np.ndarray, dense: list[tuple[Block, np.ndarray]]) -> sp.csc_matrix:
         """Upper-triangular ``P`` from a diagonal and dense blocks (``2 x`` the weights)."""
         n = self.layout.n
@@ -92,10 +88,10 @@ class RecedingQP:
         lap: its weights move back by as many places and are renormalised. One compiled
         call (:func:`formulations.kernels.shift`).
         """
-        h = self.horizon
+        h, model = self.horizon, self.horizon.model
         x, y_shifted = shift(z, self._no_y if y is None else y, self._primal_shift,
-                             self._dual_shift, h.AB, h.model.C, h.last_vars, h.last_state,
-                             self._simplex_vars, advance)
+                             self._dual_shift, model.A, model.B, model.C, h.last_state,
+                             h.last_input, self._simplex_vars, advance)
         return WarmStart(x, None if y is None else y_shifted)
 
     def states(self, z: np.ndarray) -> np.ndarray:

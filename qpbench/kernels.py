@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numba import njit
 
+from formulations.kernels import affine_step
+
 
 @njit(cache=True)
 def _symmetric_product(
@@ -122,20 +124,6 @@ def residuals(
         return r_p, math.nan, math.nan, scale_p, 1.0, 1.0, objective
     gap = abs(zPz + qz + bounds)
     return r_p, r_d, gap, scale_p, scale_d, max(1.0, abs(zPz), abs(qz)), objective
-
-
-@njit(cache=True)
-def affine_step(
-    A: np.ndarray, B: np.ndarray, C: np.ndarray, x: np.ndarray, u: np.ndarray, out: np.ndarray
-) -> None:  # pragma: no cover - compiled
-    """``out = A x + B u + C``, each row summed in column order (x's, then u's)."""
-    for i in range(out.size):
-        acc = 0.0
-        for j in range(x.size):
-            acc += A[i, j] * x[j]
-        for j in range(u.size):
-            acc += B[i, j] * u[j]
-        out[i] = acc + C[i]
 
 
 @njit(cache=True)
