@@ -21,27 +21,29 @@ from numba import njit
 
 @njit(cache=True)
 def write_horizon(
-    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray, first: int,
     initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
     normal_pos: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """The initial-state rows and the track rows: ``x0``, the bounds and the normals.
 
-    ``normals`` is (N, 2, 3), ``lower``/``upper`` (N, 2); ``normal_pos`` (R, N, 2, 3) holds
-    each of the R copies of the normals (the exact form repeats them in its upper rows).
+    The N steps' rows are those of ``normals[first : first + N]``, (N, 2, 3), and likewise
+    of ``lower`` and ``upper``, (N, 2); ``normal_pos`` (R, N, 2, 3) holds each of the R
+    copies of the normals (the exact form repeats them in its upper rows).
     """
     for i in range(x0.size):
         l[initial_rows[i]] = x0[i]
         u[initial_rows[i]] = x0[i]
-    for k in range(lower.shape[0]):
-        for p in range(lower.shape[1]):
-            l[lower_rows[k, p]] = lower[k, p]
-            u[upper_rows[k, p]] = upper[k, p]
+    N, pairs = lower_rows.shape
+    for k in range(N):
+        for p in range(pairs):
+            l[lower_rows[k, p]] = lower[first + k, p]
+            u[upper_rows[k, p]] = upper[first + k, p]
     for r in range(normal_pos.shape[0]):
-        for k in range(normals.shape[0]):
-            for p in range(normals.shape[1]):
-                for c in range(normals.shape[2]):
-                    A_data[normal_pos[r, k, p, c]] = normals[k, p, c]
+        for k in range(N):
+            for p in range(pairs):
+                for c in range(3):
+                    A_data[normal_pos[r, k, p, c]] = normals[first + k, p, c]
 
 
 @njit(cache=True)
@@ -58,18 +60,23 @@ def emit(
 @njit(cache=True)
 def write_lmpc(
     x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-    initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
-    normal_pos: np.ndarray, safe_set: np.ndarray, cost_to_go: np.ndarray,
+    track_first: int, initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
+    normal_pos: np.ndarray, safe_set: np.ndarray, cost_to_go: np.ndarray, first: int,
     safe_set_pos: np.ndarray, lambda_vars: np.ndarray,
     q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """LMPC's step: the horizon's rows, ``-X_SS`` in the terminal rows, ``Q_SS`` in ``q``."""
-    write_horizon(x0, normals, lower, upper, initial_rows, lower_rows, upper_rows,
-                  normal_pos, l, u, A_data)
-    for j in range(safe_set.shape[0]):
-        for i in range(safe_set.shape[1]):
-            A_data[safe_set_pos[j, i]] = -safe_set[j, i]
-        q[lambda_vars[j]] = cost_to_go[j]
+    """LMPC's step: the horizon's rows, ``-X_SS`` in the terminal rows, ``Q_SS`` in ``q``.
+
+    The K safe-set points are ``safe_set[first : first + K]`` with their ``cost_to_go``;
+    the track rows start at ``track_first`` (:func:`write_horizon`).
+    """
+    write_horizon(x0, normals, lower, upper, track_first, initial_rows, lower_rows,
+                  upper_rows, normal_pos, l, u, A_data)
+    K, nx = safe_set_pos.shape
+    for j in range(K):
+        for i in range(nx):
+            A_data[safe_set_pos[j, i]] = -safe_set[first + j, i]
+        q[lambda_vars[j]] = cost_to_go[first + j]
     return emit(q, l, u, A_data, A_changing)
 
 
@@ -87,7 +94,7 @@ def write_mpc(
     ``-2 P``: the gradient of x_k is ``-2 Q x_f`` for k < N and ``-2 P x_f`` for x_N;
     the terminal rows take ``x_f`` as both bounds.
     """
-    write_horizon(x0, normals, lower, upper, initial_rows, lower_rows, upper_rows,
+    write_horizon(x0, normals, lower, upper, 0, initial_rows, lower_rows, upper_rows,
                   normal_pos, l, u, A_data)
     N, nx = state_vars.shape[0] - 1, x_f.size
     for i in range(nx):

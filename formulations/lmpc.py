@@ -13,6 +13,8 @@ its cost-to-go ``Q_SS`` rewrites ``q``. With Q = R = 0 the minimiser is not uniq
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -20,6 +22,25 @@ from formulations.horizon import Horizon
 from formulations.kernels import write_lmpc
 from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate
 from formulations.receding import RecedingQP
+
+
+class SafeSetTables(NamedTuple):
+    """A whole lap's safe-set points and track rows, checked once, read in windows per step.
+
+    Built by :meth:`LMPCFormulation.tables`; :meth:`LMPCFormulation.update_window` takes a
+    step's K points and N track rows from them by offset, without copying.
+    """
+
+    states: np.ndarray
+    """(L, nx) safe-set points."""
+    cost_to_go: np.ndarray
+    """(L,) their cost-to-go."""
+    normals: np.ndarray
+    """(T, 2, 3) track hyperplanes."""
+    lower: np.ndarray
+    """(T, 2) their lower bounds."""
+    upper: np.ndarray
+    """(T, 2) their upper bounds."""
 
 
 class LMPCFormulation(RecedingQP):
@@ -80,9 +101,50 @@ class LMPCFormulation(RecedingQP):
             raise ValueError(f"safe set must be {(self.K, nx)} with cost {(self.K,)}, "
                              f"got {safe_set.shape} and {cost_to_go.shape}")
         self.horizon.check_step(x0, normals, lower, upper)
+        return self._write(x0, SafeSetTables(safe_set, cost_to_go, normals, lower, upper), 0, 0)
+
+    def tables(
+        self, states: np.ndarray, cost_to_go: np.ndarray, normals: np.ndarray,
+        lower: np.ndarray, upper: np.ndarray,
+    ) -> SafeSetTables:
+        """Check a lap's tables once, for :meth:`update_window` to read at every step."""
+        t = SafeSetTables(*(np.ascontiguousarray(a, dtype=float)
+                            for a in (states, cost_to_go, normals, lower, upper)))
+        nx, L, T = self.horizon.model.nx, len(t.states), len(t.normals)
+        if (t.states.shape != (L, nx) or t.cost_to_go.shape != (L,) or L < self.K
+                or t.normals.shape != (T, 2, 3) or t.lower.shape != (T, 2)
+                or t.upper.shape != (T, 2) or T < self.horizon.N):
+            raise ValueError(
+                f"safe-set tables must be states (L, {nx}) and cost (L,) with L >= K = "
+                f"{self.K}, normals (T, 2, 3) and bounds (T, 2) with T >= N = "
+                f"{self.horizon.N}; got {t.states.shape}, {t.cost_to_go.shape}, "
+                f"{t.normals.shape}, {t.lower.shape} and {t.upper.shape}")
+        return t
+
+    def update_window(
+        self, x0: np.ndarray, tables: SafeSetTables, first: int, track_first: int
+    ) -> QPUpdate:
+        """Write one step from a lap's tables (:meth:`tables`).
+
+        The state, the K points from ``first`` with their cost, and the N track rows from
+        ``track_first``.
+        """
+        if (x0.shape != (self.horizon.model.nx,)
+                or not 0 <= first <= len(tables.states) - self.K
+                or not 0 <= track_first <= len(tables.normals) - self.horizon.N):
+            raise ValueError(
+                f"x0 must be ({self.horizon.model.nx},) and the windows inside the tables: "
+                f"got {x0.shape}, K = {self.K} points from {first} of "
+                f"{len(tables.states)}, N = {self.horizon.N} rows from {track_first} of "
+                f"{len(tables.normals)}")
+        return self._write(x0, tables, first, track_first)
+
+    def _write(
+        self, x0: np.ndarray, t: SafeSetTables, first: int, track_first: int
+    ) -> QPUpdate:
         return QPUpdate(*write_lmpc(
-            x0, normals, lower, upper, *self.horizon.maps, safe_set, cost_to_go,
-            self._safe_set_pos, self._lambda_vars, *self._qp_arrays,
+            x0, t.normals, t.lower, t.upper, track_first, *self.horizon.maps, t.states,
+            t.cost_to_go, first, self._safe_set_pos, self._lambda_vars, *self._qp_arrays,
         ))
 
     def _simplex(self) -> np.ndarray:

@@ -392,3 +392,52 @@ def test_update_rejects_wrong_shapes(name, field, shape, match):
     p[field] = np.zeros(shape)
     with pytest.raises(ValueError, match=match):
         f.update(**p)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_update_window_reads_the_lap_tables(kind):
+    """A step from a lap's tables writes what the same windows, cut out, would."""
+    f, g = build("lmpc", kind), build("lmpc", kind)
+    rng, L, T = np.random.default_rng(6), 3 * K, 3 * N
+    lap = dict(states=rng.normal(size=(L, NX)), cost_to_go=rng.uniform(-5, 10, L),
+               normals=rng.normal(size=(T, 2, 3)), lower=rng.uniform(-3, -0.5, (T, 2)))
+    lap["upper"] = lap["lower"] + 1.0
+    tables = f.tables(**lap)
+    for first, track_first in ((0, 0), (L - K, T - N), (3, 5)):
+        x0 = rng.normal(size=NX)
+        got = f.update_window(x0, tables, first, track_first)
+        rows = slice(track_first, track_first + N)
+        want = g.update(x0, lap["states"][first : first + K],
+                        lap["cost_to_go"][first : first + K], lap["normals"][rows],
+                        lap["lower"][rows], lap["upper"][rows])
+        for name in ("q", "l", "u", "A_values"):
+            assert_array_equal(getattr(got, name), getattr(want, name))
+        assert_array_equal(f.qp.A.data, g.qp.A.data)
+
+
+@pytest.mark.parametrize(("args", "match"), [
+    ((np.zeros(NX + 1), 0, 0), r"x0 must be \(3,\)"),
+    ((np.zeros(NX), -1, 0), f"K = {K} points from -1 of {3 * K}"),
+    ((np.zeros(NX), 2 * K + 1, 0), f"K = {K} points from {2 * K + 1} of {3 * K}"),
+    ((np.zeros(NX), 0, 2 * N + 1), f"N = {N} rows from {2 * N + 1} of {3 * N}"),
+])
+def test_update_window_rejects_windows_outside(args, match):
+    f = build("lmpc", "quadratic")
+    tables = f.tables(np.zeros((3 * K, NX)), np.zeros(3 * K), np.zeros((3 * N, 2, 3)),
+                      np.zeros((3 * N, 2)), np.ones((3 * N, 2)))
+    with pytest.raises(ValueError, match=match):
+        f.update_window(args[0], tables, args[1], args[2])
+
+
+@pytest.mark.parametrize(("shapes", "match"), [
+    (((K - 1, NX), (K - 1,), (N, 2, 3), (N, 2)), f"L >= K = {K}"),
+    (((K, NX + 1), (K,), (N, 2, 3), (N, 2)), r"states \(L, 3\)"),
+    (((K, NX), (K + 1,), (N, 2, 3), (N, 2)), rf"got \({K}, 3\), \({K + 1},\)"),
+    (((K, NX), (K,), (N - 1, 2, 3), (N - 1, 2)), f"T >= N = {N}"),
+    (((K, NX), (K,), (N, 2, 3), (N, 3)), r"\(3, 2, 3\), \(3, 3\)"),
+])
+def test_tables_reject_wrong_shapes(shapes, match):
+    f = build("lmpc", "quadratic")
+    states, cost, normals, bounds = (np.zeros(s) for s in shapes)
+    with pytest.raises(ValueError, match=match):
+        f.tables(states, cost, normals, bounds, bounds)

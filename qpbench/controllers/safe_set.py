@@ -74,6 +74,9 @@ class LMPCParameters:
         self.formulation = formulation
         self.safe_set = safe_set
         self.N, self.K = N, K
+        tube = safe_set.tube
+        self._tables = formulation.tables(safe_set.states, safe_set.cost_to_go, tube.normals,
+                                          tube.lower, tube.upper)
         self._last_start = len(safe_set) - max(K, N + 1)
         """The last start whose K points and N track rows lie within the safe set."""
         self.reset()
@@ -99,14 +102,10 @@ class LMPCParameters:
 
     def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write x(t), the K safe-set points from the nearest, their cost and the tube."""
-        ss, tube, before = self.safe_set, self.safe_set.tube, self.start
+        positions, before = self.safe_set.positions, self.start
         lo = max(before - SEARCH_BACK, 0)
-        hi = min(before + SEARCH_AHEAD, len(ss.positions))
-        start = min(nearest_in_range(ss.positions, lo, hi, x[POSITION]), self._last_start)
+        hi = min(before + SEARCH_AHEAD, len(positions))
+        start = min(nearest_in_range(positions, lo, hi, x[POSITION]), self._last_start)
         self.start = start
-        window, track = slice(start, start + self.K), slice(start + 1, start + 1 + self.N)
-        update = self.formulation.update(
-            x, ss.states[window], ss.cost_to_go[window],
-            tube.normals[track], tube.lower[track], tube.upper[track],
-        )
+        update = self.formulation.update_window(x, self._tables, start, start + 1)
         return update, start - before
