@@ -29,19 +29,20 @@ from qpbench.kernels import residuals
 
 
 class Residuals(NamedTuple):
-    """Absolute and relative primal residual, dual residual and duality gap.
+    """The objective, and the absolute and relative primal residual, dual residual and gap.
 
     Immutable like the frozen dataclasses elsewhere, but a named tuple: one is built per
-    solve inside the harness's timed step, and it builds in a third of the time.
+    solve inside the harness's timed step, and it builds in a third of the time. Its
+    fields are in the order of the solve record's last columns, which it ends as it is.
     """
 
+    objective: float
     primal: float
     dual: float
     gap: float
     primal_rel: float
     dual_rel: float
     gap_rel: float
-    objective: float
 
     def within(self, tol: float) -> bool:
         """Whether the relative primal and dual residuals are both within ``tol``."""
@@ -54,23 +55,24 @@ NO_DUALS = float("nan")
 class ResidualChecker:
     """Computes :class:`Residuals` for a QP's current values.
 
-    It reads the QP's arrays as they are at each call (``A.data``, ``P.data``, ``q``,
-    ``l``, ``u``), in one compiled pass (:func:`qpbench.kernels.residuals`): a check runs
-    after every solve, so its cost is harness overhead.
+    It reads the QP's values as they are at each call, through the arrays it binds once
+    (a :class:`~formulations.qp.SparseQP` is written in place, never rebound), in one
+    compiled pass (:func:`qpbench.kernels.residuals`): a check runs after every solve, so
+    its cost is harness overhead.
     """
 
     def __init__(self, qp: SparseQP) -> None:
         self.qp = qp
+        A, P = qp.A, qp.P
+        self._qp_arrays = (A.indptr, A.indices, A.data, P.indptr, P.indices, P.data,
+                           qp.q, qp.l, qp.u)
         self._no_y = np.zeros(qp.m)
         self._work = np.empty(qp.m + qp.n)
 
     def __call__(self, z: np.ndarray, y: np.ndarray | None) -> Residuals:
         """Residuals of primal ``z`` and duals ``y`` (``None`` when the solver gave none)."""
-        qp = self.qp
-        A, P = qp.A, qp.P
         r_p, r_d, gap, scale_p, scale_d, scale_g, objective = residuals(
-            A.indptr, A.indices, A.data, P.indptr, P.indices, P.data, qp.q, qp.l, qp.u,
-            np.asarray(z, dtype=float), self._no_y if y is None else np.asarray(y, dtype=float),
-            y is not None, self._work,
+            *self._qp_arrays, np.asarray(z, dtype=float),
+            self._no_y if y is None else np.asarray(y, dtype=float), y is not None, self._work,
         )
-        return Residuals(r_p, r_d, gap, r_p / scale_p, r_d / scale_d, gap / scale_g, objective)
+        return Residuals(objective, r_p, r_d, gap, r_p / scale_p, r_d / scale_d, gap / scale_g)

@@ -421,6 +421,21 @@ def test_a_solver_without_duals_is_judged_on_its_primal_residual(world):
     assert record["ok"] and np.isnan(record["dual_residual"]) and np.isnan(record["duality_gap"])
 
 
+@needs_piqp
+def test_the_solve_record_names_the_checked_residuals(world):
+    params = lmpc_params(world)
+    controller = RecedingController(params, make_backend("piqp", params.formulation.qp))
+    controller.control(world.lqr_lap.log.x[0])
+    (record,) = [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    res = controller.checker(controller._z, controller._y)
+    names = {"objective": res.objective, "primal_residual": res.primal,
+             "dual_residual": res.dual, "duality_gap": res.gap,
+             "primal_residual_rel": res.primal_rel, "dual_residual_rel": res.dual_rel,
+             "duality_gap_rel": res.gap_rel}
+    assert len(set(names.values())) == len(names)  # distinct, so a swap would show
+    assert {name: record[name] for name in names} == names
+
+
 needs_proxsuite = pytest.mark.skipif("proxsuite" not in INSTALLED,
                                      reason="proxsuite is not installed")
 

@@ -34,7 +34,7 @@ SOLVE_FIELDS = (
     "dual_residual", "duality_gap", "primal_residual_rel", "dual_residual_rel",
     "duality_gap_rel",
 )
-"""Columns of the per-solve record."""
+"""Columns of the per-solve record; the last seven are the fields of :class:`Residuals`."""
 
 
 class CaseStopped(QPBenchError):
@@ -197,15 +197,16 @@ def failure_reason(result: SolveResult, res: Residuals | None, tol: float) -> st
     return f"residuals outside {tol:g} (primal {res.primal_rel:.1e}, dual {res.dual_rel:.1e})"
 
 
+_NO_ACCURACY = (float("nan"),) * len(Residuals._fields)
+_STATUS_VALUE = {status: status.value for status in Status}
+
+
 def _record(
     step: int, r: SolveResult, res: Residuals | None, reason: str, streak: int, call_ns: int,
     overhead_ns: int,
 ) -> tuple:
-    """One row of :data:`SOLVE_FIELDS`."""
-    nan = float("nan")
-    solver_time = nan if r.solver_time_s is None else r.solver_time_s
-    accuracy = (nan,) * 7 if res is None else (
-        res.objective, res.primal, res.dual, res.gap, res.primal_rel, res.dual_rel, res.gap_rel
-    )
-    return (step, r.status.value, not reason, reason, streak, r.iterations, r.setup_ns,
-            r.update_ns, r.solve_ns, call_ns, overhead_ns, solver_time, *accuracy)
+    """One row of :data:`SOLVE_FIELDS`, which ends with the fields of :class:`Residuals`."""
+    solver_time = _NO_ACCURACY[0] if r.solver_time_s is None else r.solver_time_s
+    return (step, _STATUS_VALUE[r.status], not reason, reason, streak, r.iterations,
+            r.setup_ns, r.update_ns, r.solve_ns, call_ns, overhead_ns, solver_time,
+            ) + (_NO_ACCURACY if res is None else res)
