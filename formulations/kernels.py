@@ -1,13 +1,14 @@
 r"""Compiled per-step writes and the warm-start shift of the receding-horizon QPs.
 
-A closed-loop step writes some two thousand values into its QP, copies the changed ones
-out as the step's :class:`~formulations.qp.QPUpdate` and shifts the last solution into a
-hint. Written as NumPy statements that is a dozen or two array calls of a microsecond or
-more each (several, once a solver has run between two steps and evicted the interpreter
-from the caches), which was most of the harness's time per step. Each kernel here does one
-formulation's whole job in one call, from index maps the formulation computes when it is
-built; the formulas are the ones in :mod:`formulations.horizon`, :mod:`formulations.mpc`
-and :mod:`formulations.lmpc`, and the tests check the values against hand-built QPs.
+A closed-loop step writes some two thousand values into its QP, gathers the changing
+entries of ``A`` for the step's :class:`~formulations.qp.QPUpdate` and shifts the last
+solution into a hint. Written as NumPy statements that is a dozen or two array calls of a
+microsecond or more each (several, once a solver has run between two steps and evicted the
+interpreter from the caches), which was most of the harness's time per step. Each kernel
+here does one formulation's whole job in one call, from index maps the formulation
+computes when it is built; the formulas are the ones in :mod:`formulations.horizon`,
+:mod:`formulations.mpc` and :mod:`formulations.lmpc`, and the tests check the values
+against hand-built QPs.
 
 Index maps name positions: ``*_rows`` in ``l``/``u``, ``*_vars`` in ``q`` or a solution,
 ``*_pos`` in ``A.data``.
@@ -47,14 +48,12 @@ def write_horizon(
 
 
 @njit(cache=True)
-def emit(
-    q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Copies of ``q``, ``l``, ``u`` and of the changing entries of ``A.data``, in order."""
-    A_values = np.empty(A_changing.size)
+def gather(
+    A_data: np.ndarray, A_changing: np.ndarray, A_values: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """The changing entries of ``A.data`` into ``A_values``, in pattern order."""
     for i in range(A_changing.size):
         A_values[i] = A_data[A_changing[i]]
-    return q.copy(), l.copy(), u.copy(), A_values
 
 
 @njit(cache=True)
@@ -64,7 +63,8 @@ def write_lmpc(
     normal_pos: np.ndarray, safe_set: np.ndarray, cost_to_go: np.ndarray, first: int,
     safe_set_pos: np.ndarray, lambda_vars: np.ndarray,
     q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    A_values: np.ndarray,
+) -> None:  # pragma: no cover - compiled
     """LMPC's step: the horizon's rows, ``-X_SS`` in the terminal rows, ``Q_SS`` in ``q``.
 
     The K safe-set points are ``safe_set[first : first + K]`` with their ``cost_to_go``;
@@ -77,7 +77,7 @@ def write_lmpc(
         for i in range(nx):
             A_data[safe_set_pos[j, i]] = -safe_set[first + j, i]
         q[lambda_vars[j]] = cost_to_go[first + j]
-    return emit(q, l, u, A_data, A_changing)
+    gather(A_data, A_changing, A_values)
 
 
 @njit(cache=True)
@@ -87,7 +87,8 @@ def write_mpc(
     normal_pos: np.ndarray, x_f: np.ndarray, stage_weight: np.ndarray,
     terminal_weight: np.ndarray, state_vars: np.ndarray, terminal_rows: np.ndarray,
     q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    A_values: np.ndarray,
+) -> None:  # pragma: no cover - compiled
     """MPC's step: the horizon's rows, the target's gradient in ``q``, the terminal rows.
 
     ``stage_weight`` is the diagonal of ``-2 Q`` and ``terminal_weight`` the dense
@@ -107,7 +108,7 @@ def write_mpc(
         q[state_vars[N, i]] = acc
         l[terminal_rows[i]] = x_f[i]
         u[terminal_rows[i]] = x_f[i]
-    return emit(q, l, u, A_data, A_changing)
+    gather(A_data, A_changing, A_values)
 
 
 @njit(cache=True)

@@ -142,10 +142,11 @@ class LMPCFormulation(RecedingQP):
     def _write(
         self, x0: np.ndarray, t: SafeSetTables, first: int, track_first: int
     ) -> QPUpdate:
-        return QPUpdate(*write_lmpc(
+        write_lmpc(
             x0, t.normals, t.lower, t.upper, track_first, *self.horizon.maps, t.states,
             t.cost_to_go, first, self._safe_set_pos, self._lambda_vars, *self._qp_arrays,
-        ))
+        )
+        return self._update
 
     def _simplex(self) -> np.ndarray:
         """Lambda: it moves with the safe set (``advance`` places) and is renormalised."""

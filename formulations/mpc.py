@@ -76,7 +76,8 @@ class MPCFormulation(RecedingQP):
         self.horizon.check_step(x0, normals, lower, upper)
         if x_f.shape != (self.horizon.model.nx,):
             raise ValueError(f"x_f must be ({self.horizon.model.nx},), got {x_f.shape}")
-        return QPUpdate(*write_mpc(
+        write_mpc(
             x0, normals, lower, upper, *self.horizon.maps, x_f, self._stage_weight,
             self._terminal_weight, self._state_vars, self._terminal_rows, *self._qp_arrays,
-        ))
+        )
+        return self._update

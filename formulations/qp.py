@@ -19,6 +19,7 @@ nonzero is a structural entry, stored explicitly even while its value is zero.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -165,7 +166,8 @@ class SparseQP:
     """A QP in the canonical form, with a fixed pattern and named blocks.
 
     ``P`` (upper triangle) and ``A`` are CSC; their ``data`` arrays may change between
-    solves, their ``indices`` and ``indptr`` never do.
+    solves, their ``indices`` and ``indptr`` never do. Values are written into the arrays
+    in place and the arrays are never rebound, so references to them stay valid.
     """
 
     P: sp.csc_matrix
@@ -214,12 +216,17 @@ class SparseQP:
         self.A.data[self.A_changing] = update.A_values
 
 
-@dataclass(frozen=True)
-class QPUpdate:
+class QPUpdate(NamedTuple):
     """The values one step changes: whole ``q``, ``l``, ``u`` and the changing ``A`` entries.
 
     ``A_values[i]`` belongs at ``A.data[qp.A_changing[i]]`` (pattern order), which is what
     OSQP's ``update(Ax=, Ax_idx=)`` takes.
+
+    A formulation's writes all return the same update: read-only views of its QP's
+    ``q``, ``l`` and ``u`` and of a buffer of the changing entries, so that a step copies
+    nothing and allocates nothing. It is current until the next write; to keep one step's
+    values, keep :meth:`copy`. A named tuple rather than a frozen dataclass, as is
+    :class:`WarmStart`: they are built inside the harness's timed step.
     """
 
     q: np.ndarray
@@ -227,9 +234,12 @@ class QPUpdate:
     u: np.ndarray
     A_values: np.ndarray
 
+    def copy(self) -> QPUpdate:
+        """An update of the same values that later writes leave alone."""
+        return QPUpdate(self.q.copy(), self.l.copy(), self.u.copy(), self.A_values.copy())
 
-@dataclass(frozen=True)
-class WarmStart:
+
+class WarmStart(NamedTuple):
     """Hints for the next solve: a primal guess and, when known, a dual guess (``y``)."""
 
     x: np.ndarray

@@ -12,7 +12,7 @@ import scipy.sparse as sp
 
 from formulations.horizon import Horizon
 from formulations.kernels import shift
-from formulations.qp import Block, LayoutBuilder, PatternBuilder, SparseQP, WarmStart
+from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
 
 
 class RecedingQP:
@@ -37,8 +37,11 @@ class RecedingQP:
         self._constant_bounds(l, u)
         P = self._cost(q)
         self.qp = SparseQP(P, q, A, l, u, self.layout, A_changing)
-        self._qp_arrays = (q, l, u, A.data, self.qp.A_changing)
-        """The QP's arrays, updated in place, in the order the write kernels end with."""
+        A_values = A.data[A_changing]
+        self._qp_arrays = (q, l, u, A.data, self.qp.A_changing, A_values)
+        """The arrays the write kernels end with, all written in place at every step."""
+        self._update = QPUpdate(*(_read_only(a) for a in (q, l, u, A_values)))
+        """The update every write returns: views of the QP's values (see QPUpdate)."""
         self._simplex_vars = np.ascontiguousarray(self._simplex(), dtype=np.int64)
         self._no_y = np.zeros(0)
         self._primal_shift = _shift_index(n, horizon.shifted_variable_blocks())
@@ -101,6 +104,13 @@ class RecedingQP:
     def inputs(self, z: np.ndarray) -> np.ndarray:
         """Planned inputs u_0 ... u_{N-1} of a solution, (N, nu)."""
         return self.horizon.u.view(z)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A view of ``a`` that cannot be written through."""
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 def _shift_index(size: int, blocks: list[Block]) -> np.ndarray:

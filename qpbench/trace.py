@@ -56,8 +56,7 @@ class TraceRecorder:
 
     def record(self, update: QPUpdate, hint: WarmStart | None) -> None:
         """Keep copies of one step's update and hint."""
-        self.updates.append(QPUpdate(update.q.copy(), update.l.copy(), update.u.copy(),
-                                     update.A_values.copy()))
+        self.updates.append(update.copy())
         self.hints.append(None if hint is None else WarmStart(
             hint.x.copy(), None if hint.y is None else hint.y.copy()))
 

@@ -213,7 +213,8 @@ def recorded(world):
     for form in ("paper", "safe"):
         params = lmpc_params(world, form)
         f = params.formulation
-        seq = [params.write(x, None) for x in world.lqr_lap.log.x[: FIRST + LENGTH]][FIRST:]
+        seq = [(update.copy(), advance) for update, advance in
+               (params.write(x, None) for x in world.lqr_lap.log.x[: FIRST + LENGTH])][FIRST:]
         reference = make_backend("piqp", f.qp, mode="cold", profile="high")
         checker, objectives = ResidualChecker(f.qp), []
         for update, _ in seq:

@@ -194,8 +194,13 @@ def test_update_reproduces_qp(name, kind):
         for got, want in zip((fresh.q, fresh.l, fresh.u, fresh.A, fresh.P),
                              (qp.q, qp.l, qp.u, qp.A, qp.P)):
             assert_array_equal(sp.csc_matrix(got).toarray(), sp.csc_matrix(want).toarray())
-    update.q[:] = 99.0
-    assert not np.any(qp.q == 99.0)
+    kept = update.copy()
+    later = f.update(**random_params(f, rng))
+    assert later is update  # one update, current until the next write
+    assert not np.array_equal(kept.q, qp.q) and np.array_equal(later.q, qp.q)
+    for name in ("q", "l", "u", "A_values"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(update, name)[:] = 99.0
 
 
 @pytest.mark.parametrize("advance", [0, 1, 2, -1, -3, 5, 7])
