@@ -131,9 +131,9 @@ def affine_step(
 
 @njit(cache=True)
 def shift(
-    z: np.ndarray, y: np.ndarray, primal_index: np.ndarray, dual_index: np.ndarray,
-    A: np.ndarray, B: np.ndarray, C: np.ndarray, last_state: int, last_input: int,
-    simplex_vars: np.ndarray, advance: int,
+    z: np.ndarray, y: np.ndarray, x0: np.ndarray, primal_index: np.ndarray,
+    dual_index: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray, first_state: int,
+    last_state: int, last_input: int, simplex_vars: np.ndarray, advance: int,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
     """The warm start: ``z`` and ``y`` gathered one step on, the last state predicted.
 
@@ -142,6 +142,7 @@ def shift(
     (:func:`affine_step`) from ``z``'s last state and its last input (from ``last_input``).
     The simplex block (``simplex_vars``, empty for none) is shifted by ``advance`` places,
     zero-filled, and renormalised to sum to one, or made uniform when nothing of it is left.
+    A non-empty ``x0`` replaces the first state (from ``first_state``).
     """
     x = np.empty(primal_index.size)
     for i in range(primal_index.size):
@@ -149,6 +150,8 @@ def shift(
     nx, nu = B.shape
     affine_step(A, B, C, z[last_state : last_state + nx], z[last_input : last_input + nu],
                 x[last_state : last_state + nx])
+    for i in range(x0.size):
+        x[first_state + i] = x0[i]
     K = simplex_vars.size
     total = 0.0
     for j in range(K):

@@ -42,10 +42,15 @@ class RecedingQP:
         """The arrays the write kernels end with, all written in place at every step."""
         self._update = QPUpdate(*(_read_only(a) for a in (q, l, u, A_values)))
         """The update every write returns: views of the QP's values (see QPUpdate)."""
-        self._simplex_vars = np.ascontiguousarray(self._simplex(), dtype=np.int64)
-        self._no_y = np.zeros(0)
-        self._primal_shift = _shift_index(n, horizon.shifted_variable_blocks())
-        self._dual_shift = _shift_index(m, horizon.shifted_row_blocks())
+        model = horizon.model
+        self._shift_args = (
+            _shift_index(n, horizon.shifted_variable_blocks()),
+            _shift_index(m, horizon.shifted_row_blocks()),
+            model.A, model.B, model.C, horizon.x.start, horizon.last_state, horizon.last_input,
+            np.ascontiguousarray(self._simplex(), dtype=np.int64),
+        )
+        """The constant arguments of :func:`formulations.kernels.shift`."""
+        self._empty = np.zeros(0)
 
     # --- what subclasses add -----------------------------------------------------
     def _add_blocks(self, layout: LayoutBuilder) -> None:
@@ -82,19 +87,25 @@ class RecedingQP:
         pattern.add("diag", keep, keep, diag[keep])
         return pattern.build()[0]
 
-    def warm_start(self, z: np.ndarray, y: np.ndarray | None = None, advance: int = 0) -> WarmStart:
+    def warm_start(
+        self, z: np.ndarray, y: np.ndarray | None = None, advance: int = 0,
+        x0: np.ndarray | None = None,
+    ) -> WarmStart:
         """The previous solution shifted one step; duals shifted likewise when given.
 
         Blocks indexed by prediction step move one step forward and repeat their last
         entry, except the last state, which is the model's step from the last state and
         input. ``advance`` is how many points the LMPC safe set moved along the previous
-        lap: its weights move back by as many places and are renormalised. One compiled
-        call (:func:`formulations.kernels.shift`).
+        lap: its weights move back by as many places and are renormalised. ``x0``, when
+        given, is the new step's initial state, which the hint's first state takes. One
+        compiled call (:func:`formulations.kernels.shift`).
         """
-        h, model = self.horizon, self.horizon.model
-        x, y_shifted = shift(z, self._no_y if y is None else y, self._primal_shift,
-                             self._dual_shift, model.A, model.B, model.C, h.last_state,
-                             h.last_input, self._simplex_vars, advance)
+        empty = self._empty
+        if x0 is None:
+            x0 = empty
+        elif x0.shape != (self.horizon.model.nx,):
+            raise ValueError(f"x0 must be ({self.horizon.model.nx},), got {x0.shape}")
+        x, y_shifted = shift(z, empty if y is None else y, x0, *self._shift_args, advance)
         return WarmStart(x, None if y is None else y_shifted)
 
     def states(self, z: np.ndarray) -> np.ndarray:

@@ -214,6 +214,14 @@ def test_warm_start_shifts(name, kind, advance):
     z0 = z.copy()
     hint = f.warm_start(z, y, advance)
     assert f.warm_start(z).y is None
+    x0 = rng.normal(size=NX)
+    started = f.warm_start(z, y, advance, x0)  # the new initial state replaces x_0
+    assert_array_equal(lay.var("x").view(started.x)[0], x0)
+    lay.var("x").view(started.x)[0] = lay.var("x").view(hint.x)[0]
+    assert_array_equal(started.x, hint.x)
+    assert_array_equal(started.y, hint.y)
+    with pytest.raises(ValueError, match=r"x0 must be \(3,\), got \(4,\)"):
+        f.warm_start(z, y, advance, np.zeros(NX + 1))
     assert_array_equal(z, z0)
     old, new = ({b: lay.var(b).view(v) for b in lay.variables} for v in (z, hint.x))
     for b in ("x", "u", "eta"):

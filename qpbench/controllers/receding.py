@@ -118,12 +118,13 @@ class RecedingController:
         t0 = time.perf_counter_ns()
         update, advance = self.params.write(x, self._z)
         if self._z is not None:
-            hint: WarmStart | None = self.formulation.warm_start(self._z, self._y, advance)
+            hint: WarmStart | None = self.formulation.warm_start(self._z, self._y, advance, x)
         else:
             first = self.params.initial_plan()
-            hint = None if first is None else WarmStart(first)
-        if hint is not None:
-            hint.x[self._x0] = x
+            hint = None
+            if first is not None:
+                first[self._x0] = x
+                hint = WarmStart(first)
         if self.recorder is not None:
             self.recorder.record(update, hint)
         t1 = time.perf_counter_ns()
