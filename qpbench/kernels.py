@@ -273,3 +273,21 @@ def nearest_in_range(points: np.ndarray, lo: int, hi: int, point: np.ndarray) ->
         if d < best_d:
             best, best_d = k, d
     return best
+
+
+@njit(cache=True)
+def nearest_around(
+    points: np.ndarray, centre: int, back: int, ahead: int, x: np.ndarray,
+    position: np.ndarray,
+) -> int:  # pragma: no cover - compiled
+    """The point of ``points[centre - back : centre + ahead]`` nearest the state's position.
+
+    The window is clipped to the table; the position is ``x``'s entries ``position``.
+    """
+    point = np.empty(3)
+    for j in range(3):
+        if not 0 <= position[j] < x.size:
+            raise ValueError("the state has no entry at one of its position indices")
+        point[j] = x[position[j]]
+    lo, hi = max(centre - back, 0), min(centre + ahead, len(points))
+    return nearest_in_range(points, lo, hi, point)

@@ -5,8 +5,8 @@ import pytest
 
 from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
 from qpbench.controllers.receding import SOLVE_FIELDS, CaseStopped, RecedingController
-from qpbench.controllers.safe_set import LMPCParameters, SafeSet
-from qpbench.drone import INPUT_BOUND
+from qpbench.controllers.safe_set import SEARCH_AHEAD, SEARCH_BACK, LMPCParameters, SafeSet
+from qpbench.drone import INPUT_BOUND, POSITION
 from qpbench.errors import ConfigError, SolverNotAvailable, Unsupported
 from qpbench.metrics import ResidualChecker
 from qpbench.solvers import Status, available, backend_class, known, make_backend, resolve
@@ -195,6 +195,27 @@ def lmpc_params(world, form_name="paper"):
     log = lap.log
     safe_set = SafeSet.from_lap(log.x, log.u, lap.steps, world.waypoints, margin=form.margin)
     return LMPCParameters(world.lmpc(form), safe_set)
+
+
+def test_lmpc_step_takes_the_safe_set_from_the_nearest_point(world):
+    """Eqs. (3)-(4): K points from the one nearest the drone, searched near the last one."""
+    params = lmpc_params(world)
+    f, ss = params.formulation, params.safe_set
+    rng, before = np.random.default_rng(7), 0
+    for step in range(0, 400, 7):
+        x = ss.states[step] + rng.normal(scale=0.5, size=ss.states.shape[1])
+        update, advance = params.write(x, None)
+        lo, hi = max(before - SEARCH_BACK, 0), before + SEARCH_AHEAD
+        d = np.linalg.norm(ss.positions[lo:hi] - x[POSITION], axis=1)
+        start = lo + int(np.argmin(d))
+        assert params.start == start and advance == start - before
+        window = ss.states[start : start + f.K]
+        terminal = f.qp.A.data[f._safe_set_pos]  # -X_SS, (K, nx)
+        np.testing.assert_array_equal(terminal, -window)
+        np.testing.assert_array_equal(f.lam.view(update.q)[0], ss.cost_to_go[start : start + f.K])
+        before = start
+    with pytest.raises(ValueError, match="position indices"):
+        params.write(np.zeros(2), None)
 
 
 FIRST, LENGTH = 300, 10

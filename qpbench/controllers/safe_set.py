@@ -19,7 +19,7 @@ import numpy as np
 from formulations.lmpc import LMPCFormulation
 from formulations.qp import QPUpdate
 from qpbench.drone import DT, POSITION
-from qpbench.kernels import nearest_in_range
+from qpbench.kernels import nearest_around
 from qpbench.waypoints import Tube, Waypoints
 
 GAMMA_SS = 1e4
@@ -102,10 +102,9 @@ class LMPCParameters:
 
     def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write x(t), the K safe-set points from the nearest, their cost and the tube."""
-        positions, before = self.safe_set.positions, self.start
-        lo = max(before - SEARCH_BACK, 0)
-        hi = min(before + SEARCH_AHEAD, len(positions))
-        start = min(nearest_in_range(positions, lo, hi, x[POSITION]), self._last_start)
-        self.start = start
+        before = self.start
+        nearest = nearest_around(self.safe_set.positions, before, SEARCH_BACK, SEARCH_AHEAD,
+                                 x, POSITION)
+        self.start = start = min(nearest, self._last_start)
         update = self.formulation.update_window(x, self._tables, start, start + 1)
         return update, start - before
