@@ -20,6 +20,7 @@ from qpbench.controllers.receding import SOLVE_FIELDS, RecedingController
 from qpbench.controllers.safe_set import LMPCParameters, SafeSet
 from qpbench.sim import fly_lap
 from qpbench.solvers import make_backend
+from qpbench.stats import collector_paused
 from qpbench.track import load_track
 from qpbench.world import ConstraintForm, World
 
@@ -67,7 +68,8 @@ def fly(world, form, formulation, backend, previous):
     safe_set = SafeSet.from_lap(log.x, log.u, previous.steps, world.waypoints, margin=form.margin)
     controller = RecedingController(LMPCParameters(formulation, safe_set), backend)
     timer = StepTimer(controller)
-    lap = fly_lap(world.model, world.waypoints, timer, extra_steps=world.K + world.N)
+    with collector_paused():  # as the experiment flies its laps
+        lap = fly_lap(world.model, world.waypoints, timer, extra_steps=world.K + world.N)
     steps = np.diff(np.array(timer.marks))
     call, over = SOLVE_FIELDS.index("call_ns"), SOLVE_FIELDS.index("overhead_ns")
     calls = np.array([r[call] for r in controller.records[:-1]])

@@ -21,6 +21,7 @@ The track rows take one of two forms (:class:`TrackSlack`):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -50,12 +51,12 @@ class AffineModel:
             raise ValueError(f"AffineModel.position must be 3 indices into the {nx} states, "
                              f"got {self.position}")
 
-    @property
+    @cached_property
     def nx(self) -> int:
         """Number of states."""
         return self.B.shape[0]
 
-    @property
+    @cached_property
     def nu(self) -> int:
         """Number of inputs."""
         return self.B.shape[1]

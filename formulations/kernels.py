@@ -134,17 +134,20 @@ def shift(
     z: np.ndarray, y: np.ndarray, x0: np.ndarray, primal_index: np.ndarray,
     dual_index: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray, first_state: int,
     last_state: int, last_input: int, simplex_vars: np.ndarray, advance: int,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """The warm start: ``z`` and ``y`` gathered one step on, the last state predicted.
+    x: np.ndarray, y_out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """The warm start: ``z`` and ``y`` gathered one step on into ``x`` and ``y_out``.
 
-    The gathers follow ``primal_index`` and ``dual_index`` (an empty ``y`` gives an empty
-    result). The last state, from position ``last_state``, becomes the model's step
+    The gathers follow ``primal_index`` and ``dual_index`` (an empty ``y`` fills nothing).
+    The last state, from position ``last_state``, becomes the model's step
     (:func:`affine_step`) from ``z``'s last state and its last input (from ``last_input``).
     The simplex block (``simplex_vars``, empty for none) is shifted by ``advance`` places,
     zero-filled, and renormalised to sum to one, or made uniform when nothing of it is left.
     A non-empty ``x0`` replaces the first state (from ``first_state``).
+
+    The caller allocates the outputs: each array a compiled function returns is boxed
+    through a Python-level call (numba's ``_numba_unpickle``), which the kernels here avoid.
     """
-    x = np.empty(primal_index.size)
     for i in range(primal_index.size):
         x[i] = z[primal_index[i]]
     nx, nu = B.shape
@@ -161,7 +164,5 @@ def shift(
         total += value
     for j in range(K):
         x[simplex_vars[j]] = x[simplex_vars[j]] / total if total > 0 else 1.0 / K
-    y_out = np.empty(y.size)
     for i in range(y.size):
         y_out[i] = y[dual_index[i]]
-    return x, y_out

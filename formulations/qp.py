@@ -19,6 +19,7 @@ nonzero is a structural entry, stored explicitly even while its value is zero.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -62,12 +63,12 @@ class Layout:
     variables: dict[str, Block]
     rows: dict[str, Block]
 
-    @property
+    @cached_property
     def n(self) -> int:
         """Number of variables."""
         return max((b.stop for b in self.variables.values()), default=0)
 
-    @property
+    @cached_property
     def m(self) -> int:
         """Number of constraint rows."""
         return max((b.stop for b in self.rows.values()), default=0)
@@ -189,12 +190,12 @@ class SparseQP:
             if got != want:
                 raise ValueError(f"SparseQP.{name} has shape {got}, expected {want}")
 
-    @property
+    @cached_property
     def n(self) -> int:
         """Number of variables."""
         return self.layout.n
 
-    @property
+    @cached_property
     def m(self) -> int:
         """Number of constraint rows."""
         return self.layout.m

@@ -105,8 +105,16 @@ class RecedingQP:
             x0 = empty
         elif x0.shape != (self.horizon.model.nx,):
             raise ValueError(f"x0 must be ({self.horizon.model.nx},), got {x0.shape}")
-        x, y_shifted = shift(z, empty if y is None else y, x0, *self._shift_args, advance)
-        return WarmStart(x, None if y is None else y_shifted)
+        if z.shape != (self.qp.n,) or (y is not None and y.shape != (self.qp.m,)):
+            raise ValueError(f"z and y must be ({self.qp.n},) and ({self.qp.m},), got "
+                             f"{z.shape} and {None if y is None else y.shape}")
+        x = np.empty(self.qp.n)
+        if y is None:
+            shift(z, empty, x0, *self._shift_args, advance, x, empty)
+            return WarmStart(x)
+        y_shifted = np.empty(self.qp.m)
+        shift(z, y, x0, *self._shift_args, advance, x, y_shifted)
+        return WarmStart(x, y_shifted)
 
     def states(self, z: np.ndarray) -> np.ndarray:
         """Planned states x_0 ... x_N of a solution, (N+1, nx)."""

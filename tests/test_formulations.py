@@ -222,6 +222,9 @@ def test_warm_start_shifts(name, kind, advance):
     assert_array_equal(started.y, hint.y)
     with pytest.raises(ValueError, match=r"x0 must be \(3,\), got \(4,\)"):
         f.warm_start(z, y, advance, np.zeros(NX + 1))
+    for short in ((z[:-1], y), (z, y[:-1]), (z[:-1], None)):
+        with pytest.raises(ValueError, match="z and y must be"):
+            f.warm_start(*short, advance)
     assert_array_equal(z, z0)
     old, new = ({b: lay.var(b).view(v) for b in lay.variables} for v in (z, hint.x))
     for b in ("x", "u", "eta"):

@@ -94,6 +94,7 @@ class RecedingController:
         """Relative residual within which the harness accepts a solution."""
         self.checker = ResidualChecker(self.formulation.qp)
         self._n, self._m = self.formulation.qp.n, self.formulation.qp.m
+        self._n_shape, self._m_shape = (self._n,), (self._m,)
         self.records: list[tuple] = []
         h = self.formulation.horizon
         self._x0 = slice(h.x.start, h.x.start + h.model.nx)
@@ -157,8 +158,12 @@ class RecedingController:
 
     def _well_formed(self, result: SolveResult) -> SolveResult:
         """The result, or an error result when its vectors have the wrong shape or type."""
-        if _fits(result.x, self._n) and _fits(result.y, self._m):
-            return result  # the per-step path: two cheap tests
+        x, y = result.x, result.y
+        if ((x is None or (type(x) is np.ndarray and x.shape == self._n_shape
+                           and x.dtype is _FLOAT64))
+                and (y is None or (type(y) is np.ndarray and y.shape == self._m_shape
+                                   and y.dtype is _FLOAT64))):
+            return result  # the per-step path, without a call per vector
         for name, size in (("x", self._n), ("y", self._m)):
             v = getattr(result, name)
             if not _fits(v, size):
@@ -169,13 +174,13 @@ class RecedingController:
                                    call_ns=result.call_ns)
         return result
 
+
 _FLOAT64 = np.dtype(np.float64)
 
 
 def _fits(v: object, size: int) -> bool:
     """Whether ``v`` is None or a float64 vector of ``size`` entries."""
-    return v is None or (type(v) is np.ndarray and v.shape == (size,)
-                         and (v.dtype is _FLOAT64 or v.dtype == _FLOAT64))
+    return v is None or (type(v) is np.ndarray and v.shape == (size,) and v.dtype == _FLOAT64)
 
 
 _EXPLAINED = (Status.ERROR, Status.TIME_LIMIT)
@@ -199,7 +204,6 @@ def failure_reason(result: SolveResult, res: Residuals | None, tol: float) -> st
 
 
 _NO_ACCURACY = (float("nan"),) * len(Residuals._fields)
-_STATUS_VALUE = {status: status.value for status in Status}
 
 
 def _record(
@@ -208,6 +212,8 @@ def _record(
 ) -> tuple:
     """One row of :data:`SOLVE_FIELDS`, which ends with the fields of :class:`Residuals`."""
     solver_time = _NO_ACCURACY[0] if r.solver_time_s is None else r.solver_time_s
-    return (step, _STATUS_VALUE[r.status], not reason, reason, streak, r.iterations,
+    # the member's own value attribute: ``.value`` is a property and hashing an Enum is a
+    # Python-level call, each a few hundred ns here
+    return (step, r.status._value_, not reason, reason, streak, r.iterations,
             r.setup_ns, r.update_ns, r.solve_ns, call_ns, overhead_ns, solver_time,
             ) + (_NO_ACCURACY if res is None else res)
