@@ -51,6 +51,7 @@ class Replay:
     def __init__(self, backend) -> None:
         self.backend, self.results = backend, []
         self.accept_tolerance = backend.accept_tolerance
+        self.takes_hint = backend.takes_hint
 
     def solve(self, update, hint):
         result = self.backend.solve(update, hint)

@@ -406,6 +406,7 @@ class Rigged:
 
     def __init__(self, backend, tamper):
         self.backend, self.tamper, self.accept_tolerance = backend, tamper, 1e-3
+        self.takes_hint = backend.takes_hint
 
     def solve(self, update, hint):
         return self.tamper(self.backend.solve(update, hint))
@@ -431,6 +432,42 @@ def test_every_kind_of_failure_is_recorded_with_its_reason(world, tamper, reason
     assert not record["ok"] and record["reason"].startswith(reason) and record["streak"] == 1
     shifted = params.formulation.warm_start(good._z, good._y, 1)
     np.testing.assert_array_equal(u, params.formulation.inputs(shifted.x)[0])
+
+
+@needs_piqp
+@pytest.mark.parametrize("takes", [True, False])
+def test_a_hint_is_made_before_the_solve_for_a_backend_that_takes_it(world, takes):
+    params = lmpc_params(world)
+    piqp, seen = make_backend("piqp", params.formulation.qp), []
+
+    class Spy:
+        accept_tolerance, takes_hint = piqp.accept_tolerance, takes
+
+        def solve(self, update, hint):
+            seen.append(hint)
+            return piqp.solve(update, hint)
+
+    controller, xs = RecedingController(params, Spy()), world.lqr_lap.log.x
+    controller.control(xs[0])
+    z, y, before = controller._z, controller._y, params.start
+    controller.control(xs[1])
+    if not takes:
+        assert seen == [None, None]  # made only for a failed solve (the test above)
+        return
+    np.testing.assert_array_equal(params.formulation.states(seen[0].x)[0], xs[0])
+    want = params.formulation.warm_start(z, y, params.start - before, xs[1])
+    np.testing.assert_array_equal(seen[1].x, want.x)
+    np.testing.assert_array_equal(seen[1].y, want.y)
+
+
+@pytest.mark.parametrize(("name", "mode", "takes"), [
+    ("osqp", "warm", True), ("osqp", "hot", True), ("osqp", "cold", False),
+    ("piqp", "hot", False), ("clarabel", "hot", False),
+])
+def test_which_backends_take_a_hint(world, name, mode, takes):
+    if name not in INSTALLED:
+        pytest.skip(f"{name} is not installed")
+    assert make_backend(name, lmpc_params(world).formulation.qp, mode=mode).takes_hint is takes
 
 
 @needs_piqp

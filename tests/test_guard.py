@@ -120,5 +120,6 @@ def test_the_guard_reads_like_its_backend(world):
     guarded = GuardedBackend(inner, LIMIT_S)
     assert (guarded.name, guarded.mode, guarded.qp) == ("piqp", "cold", qp)
     assert guarded.accept_tolerance == inner.accept_tolerance
+    assert guarded.takes_hint is inner.takes_hint is False  # cold: no warm start
     with pytest.raises(ValueError, match="limit_s must be positive"):
         GuardedBackend(inner, 0.0)

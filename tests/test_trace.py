@@ -61,6 +61,8 @@ def test_a_trace_holds_the_exact_sequence(recorded):
         if hint is not None:
             assert np.array_equal(hint.x, kept.x) and np.array_equal(hint.y, kept.y)
     assert trace.hint(0) is not None  # LMPC starts from the previous lap's own steps
+    # PIQP takes no hint, but a recorder does: every step's hint is made and kept
+    assert all(hint is not None for hint in recorder.hints)
 
 
 def test_replay_repeats_the_closed_loop_solves(recorded):

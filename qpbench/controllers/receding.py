@@ -5,6 +5,11 @@ LMPC's safe set and tube) to write the step's values into the formulation's QP, 
 the previous solution into a warm-start hint, lets the backend solve, checks the solution
 itself, and applies the first input.
 
+The hint is made before the solve when something takes it: a backend that warm-starts
+(``takes_hint``) or a recorder. Otherwise it is made only when a solve fails, from the
+same previous solution, since then it is the plan the step applies; a backend that
+ignores hints costs no shift on the steps it solves.
+
 A solve fails when the backend raises, reports a status other than solved (a time limit
 included), returns no solution, or returns one whose relative residuals are outside the
 profile's tolerance; a solver that returns no duals is judged on its primal residual and
@@ -68,6 +73,10 @@ class Solver(Protocol):
     def accept_tolerance(self) -> float:
         """The relative residual within which a solution is accepted."""
 
+    @property
+    def takes_hint(self) -> bool:
+        """Whether :meth:`solve` starts from the hint it is given."""
+
     def solve(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
         """Solve the step's QP, whose values the formulation has written."""
 
@@ -92,6 +101,8 @@ class RecedingController:
         self.backend = backend
         self.tolerance = backend.accept_tolerance if tolerance is None else tolerance
         """Relative residual within which the harness accepts a solution."""
+        self._hint_first = backend.takes_hint or recorder is not None
+        """Whether the hint is made before each solve (else only for a failed one)."""
         self.checker = ResidualChecker(self.formulation.qp)
         self._n, self._m = self.formulation.qp.n, self.formulation.qp.m
         self._n_shape, self._m_shape = (self._n,), (self._m,)
@@ -118,14 +129,7 @@ class RecedingController:
         """Solve this step's QP and return its first input."""
         t0 = time.perf_counter_ns()
         update, advance = self.params.write(x, self._z)
-        if self._z is not None:
-            hint: WarmStart | None = self.formulation.warm_start(self._z, self._y, advance, x)
-        else:
-            first = self.params.initial_plan()
-            hint = None
-            if first is not None:
-                first[self._x0] = x
-                hint = WarmStart(first)
+        hint = self._hint(x, advance) if self._hint_first else None
         if self.recorder is not None:
             self.recorder.record(update, hint)
         t1 = time.perf_counter_ns()
@@ -142,10 +146,12 @@ class RecedingController:
         reason = failure_reason(result, res, self.tolerance)
         if not reason:
             self._z, self._y, self._streak = result.x, result.y, 0
-        elif hint is not None:
-            self._z, self._y, self._streak = hint.x, hint.y, self._streak + 1
         else:
-            raise CaseStopped(f"first solve failed ({reason}) with no plan to fall back on")
+            if hint is None:
+                hint = self._hint(x, advance)
+            if hint is None:
+                raise CaseStopped(f"first solve failed ({reason}) with no plan to fall back on")
+            self._z, self._y, self._streak = hint.x, hint.y, self._streak + 1
         u = self._z[self._u0].copy()  # type: ignore[index]
         t3 = time.perf_counter_ns()
         # a guard process times the call itself; its round trip is the harness's own time
@@ -155,6 +161,16 @@ class RecedingController:
         )
         self._step += 1
         return u
+
+    def _hint(self, x: np.ndarray, advance: int) -> WarmStart | None:
+        """The step's hint: the last solution shifted, else the parameters' first plan."""
+        if self._z is not None:
+            return self.formulation.warm_start(self._z, self._y, advance, x)
+        first = self.params.initial_plan()
+        if first is None:
+            return None
+        first[self._x0] = x
+        return WarmStart(first)
 
     def _well_formed(self, result: SolveResult) -> SolveResult:
         """The result, or an error result when its vectors have the wrong shape or type."""

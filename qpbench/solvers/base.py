@@ -139,6 +139,11 @@ class Backend(ABC):
         """The relative residual the harness accepts under this backend's profile."""
         return accept_tolerance(self.profile)
 
+    @property
+    def takes_hint(self) -> bool:
+        """Whether a solve starts from its hint: a warm-starting solver, not in cold mode."""
+        return self.mode != "cold" and self.capabilities.warm_primal
+
     @staticmethod
     @abstractmethod
     def version() -> str:
@@ -188,7 +193,7 @@ class Backend(ABC):
             self._setup()
             setup_ns = time.perf_counter_ns() - t0
             self._ready = True
-        if hint is not None and self.mode != "cold" and self.capabilities.warm_primal:
+        if hint is not None and self.takes_hint:
             t0 = time.perf_counter_ns()
             self._warm_start(hint)
             update_ns += time.perf_counter_ns() - t0

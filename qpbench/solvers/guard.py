@@ -66,6 +66,11 @@ class GuardedBackend:
         """The guarded backend's tolerance."""
         return self.backend.accept_tolerance
 
+    @property
+    def takes_hint(self) -> bool:
+        """Whether the guarded backend starts from its hint."""
+        return self.backend.takes_hint
+
     def solve(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
         """Solve in the child; a late or lost answer becomes a failed solve."""
         _, conn = self._child or self._start()
