@@ -4,8 +4,11 @@ Overhead is everything in a step except the backend call: gathering the safe set
 tube, writing the QP's values, shifting the warm start, checking the solution's residuals
 (the controller's part), plus the plant step and the lap-progress projection (the
 simulation's part). Each lap is flown twice: live, and replayed with the solver's answers
-handed back in order, which isolates the harness from the solver's effect on the caches. Run as
-``python benchmarks/bench_overhead.py [--solver piqp] [--laps 3]``.
+handed back in order, which isolates the harness from the solver's effect on the caches.
+Each solver flies the same laps from the LQR lap; a solver that takes no warm start (PIQP)
+is given no hint, so its steps skip the shift except after a failed solve, and one that
+does (OSQP) pays for it. Run as
+``python benchmarks/bench_overhead.py [--solvers piqp,osqp] [--laps 3]``.
 """
 
 from __future__ import annotations
@@ -88,43 +91,51 @@ def table(title, ctrl, sim, calls):
         print(f"  {name:32s} {np.median(v):10.1f} {np.percentile(v, 99):10.1f}")
 
 
+def overhead(world, form, solver, laps):
+    """Fly ``laps`` LMPC laps from the LQR lap, live and replayed; print both tables."""
+    formulation = world.lmpc(form)
+    previous = world.lqr_lap
+    live, replayed = ([], [], []), ([], [], [])
+    for _ in range(laps):
+        replay = Replay(make_backend(solver, formulation.qp))
+        lap, *parts = fly(world, form, formulation, replay, previous)
+        for acc, part in zip(live, parts):
+            acc.append(part)
+        again, *parts = fly(world, form, formulation, replay.replaying(), previous)
+        assert again.steps == lap.steps and np.array_equal(again.log.x, lap.log.x)
+        for acc, part in zip(replayed, parts):
+            acc.append(part)
+        previous = lap
+    hint = "takes a hint" if replay.takes_hint else "takes no hint"
+    print(f"LMPC, {solver} ({hint}), {form.name} constraints, {laps} laps, threads pinned "
+          "to 1; target: harness overhead at most 50 us median")
+    table("closed loop with the solver", *live)
+    table("the same laps replayed (solver answers handed back, no solve between steps)",
+          *replayed)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--solver", default="piqp")
+    parser.add_argument("--solvers", default="piqp,osqp")
     parser.add_argument("--constraints", default="paper")
     parser.add_argument("--laps", type=int, default=3)
     parser.add_argument("--laps-only", action="store_true", help="skip the whole experiment")
     args = parser.parse_args()
     world = World(load_track("paper"))
     form = ConstraintForm.named(args.constraints)
-    formulation = world.lmpc(form)
-    previous = world.lqr_lap
-    live, replayed = ([], [], []), ([], [], [])
+    solvers = args.solvers.split(",")
     with threadpool_limits(1):
-        for _ in range(args.laps):
-            replay = Replay(make_backend(args.solver, formulation.qp))
-            lap, *parts = fly(world, form, formulation, replay, previous)
-            for acc, part in zip(live, parts):
-                acc.append(part)
-            again, *parts = fly(world, form, formulation, replay.replaying(), previous)
-            assert again.steps == lap.steps and np.array_equal(again.log.x, lap.log.x)
-            for acc, part in zip(replayed, parts):
-                acc.append(part)
-            previous = lap
-    print(f"LMPC, {args.solver}, {args.constraints} constraints, {args.laps} laps, "
-          "threads pinned to 1; target: harness overhead at most 50 us median")
-    table("closed loop with the solver", *live)
-    table("the same laps replayed (solver answers handed back, no solve between steps)",
-          *replayed)
+        for solver in solvers:
+            overhead(world, form, solver, args.laps)
 
     if args.laps_only:
         return
     t0 = time.perf_counter()
     from qpbench.experiment import Case, RunOptions, run_case
     for controller_name in ("mpc", "lmpc"):
-        run_case(world, Case(controller_name, args.solver, "hot", "default", "paper",
+        run_case(world, Case(controller_name, solvers[0], "hot", "default", "paper",
                              args.constraints), RunOptions(laps=30))
-    print(f"whole experiment (LQR, MPC, 30 LMPC laps) with {args.solver}: "
+    print(f"whole experiment (LQR, MPC, 30 LMPC laps) with {solvers[0]}: "
           f"{time.perf_counter() - t0:.1f} s wall time")
 
 
