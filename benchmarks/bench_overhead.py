@@ -21,8 +21,10 @@ from threadpoolctl import threadpool_limits
 
 from qpbench.controllers.receding import SOLVE_FIELDS, RecedingController
 from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+from qpbench.errors import QPBenchError
+from qpbench.options import positive_int
 from qpbench.sim import fly_lap
-from qpbench.solvers import make_backend
+from qpbench.solvers import backend_class, make_backend
 from qpbench.stats import collector_paused
 from qpbench.track import load_track
 from qpbench.world import ConstraintForm, World
@@ -118,12 +120,17 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--solvers", default="piqp,osqp")
     parser.add_argument("--constraints", default="paper")
-    parser.add_argument("--laps", type=int, default=3)
+    parser.add_argument("--laps", type=positive_int, default=3)
     parser.add_argument("--laps-only", action="store_true", help="skip the whole experiment")
     args = parser.parse_args()
     world = World(load_track("paper"))
     form = ConstraintForm.named(args.constraints)
     solvers = args.solvers.split(",")
+    try:
+        for solver in solvers:
+            backend_class(solver)  # unknown or not installed: say so before any lap
+    except QPBenchError as exc:
+        parser.error(str(exc))
     with threadpool_limits(1):
         for solver in solvers:
             overhead(world, form, solver, args.laps)
