@@ -123,14 +123,14 @@ def main() -> None:
     parser.add_argument("--laps", type=positive_int, default=3)
     parser.add_argument("--laps-only", action="store_true", help="skip the whole experiment")
     args = parser.parse_args()
-    world = World(load_track("paper"))
-    form = ConstraintForm.named(args.constraints)
     solvers = args.solvers.split(",")
-    try:
+    try:  # an unknown or missing solver, or unknown constraints: say so before any lap
+        form = ConstraintForm.named(args.constraints)
         for solver in solvers:
-            backend_class(solver)  # unknown or not installed: say so before any lap
+            backend_class(solver)
     except QPBenchError as exc:
         parser.error(str(exc))
+    world = World(load_track("paper"))
     with threadpool_limits(1):
         for solver in solvers:
             overhead(world, form, solver, args.laps)
