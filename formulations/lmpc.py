@@ -101,7 +101,8 @@ class LMPCFormulation(RecedingQP):
             raise ValueError(f"safe set must be {(self.K, nx)} with cost {(self.K,)}, "
                              f"got {safe_set.shape} and {cost_to_go.shape}")
         self.horizon.check_step(x0, normals, lower, upper)
-        return self._write(x0, SafeSetTables(safe_set, cost_to_go, normals, lower, upper), 0, 0)
+        tables = SafeSetTables(safe_set, cost_to_go, normals, lower, upper)
+        return self.update_window(x0, tables, 0, 0)
 
     def tables(
         self, states: np.ndarray, cost_to_go: np.ndarray, normals: np.ndarray,
@@ -137,11 +138,7 @@ class LMPCFormulation(RecedingQP):
                 f"got {x0.shape}, K = {self.K} points from {first} of "
                 f"{len(tables.states)}, N = {self.horizon.N} rows from {track_first} of "
                 f"{len(tables.normals)}")
-        return self._write(x0, tables, first, track_first)
-
-    def _write(
-        self, x0: np.ndarray, t: SafeSetTables, first: int, track_first: int
-    ) -> QPUpdate:
+        t = tables
         write_lmpc(
             x0, t.normals, t.lower, t.upper, track_first, *self.horizon.maps, t.states,
             t.cost_to_go, first, self._safe_set_pos, self._lambda_vars, *self._qp_arrays,

@@ -108,12 +108,9 @@ class RecedingQP:
         if z.shape != (self.qp.n,) or (y is not None and y.shape != (self.qp.m,)):
             raise ValueError(f"z and y must be ({self.qp.n},) and ({self.qp.m},), got "
                              f"{z.shape} and {None if y is None else y.shape}")
-        x = np.empty(self.qp.n)
-        if y is None:
-            shift(z, empty, x0, *self._shift_args, advance, x, empty)
-            return WarmStart(x)
-        y_shifted = np.empty(self.qp.m)
-        shift(z, y, x0, *self._shift_args, advance, x, y_shifted)
+        x, y_shifted = np.empty(self.qp.n), None if y is None else np.empty(self.qp.m)
+        shift(z, empty if y is None else y, x0, *self._shift_args, advance, x,
+              empty if y_shifted is None else y_shifted)
         return WarmStart(x, y_shifted)
 
     def states(self, z: np.ndarray) -> np.ndarray:
