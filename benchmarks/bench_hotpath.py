@@ -32,8 +32,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from formulations.split import RowStack, Split
+from qpbench.measure.trace import Trace, load_trace
 from qpbench.solvers import make_backend
-from qpbench.trace import Trace, load_trace
 
 TARGET_US, TARGET_RATIO = 20.0, 0.20
 

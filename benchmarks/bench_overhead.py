@@ -19,15 +19,15 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from qpbench.controllers.receding import SOLVE_FIELDS, RecedingController
-from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+from qpbench.cli.options import positive_int
+from qpbench.control.receding import SOLVE_FIELDS, RecedingController
+from qpbench.control.safe_set import LMPCParameters, SafeSet
+from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import QPBenchError
-from qpbench.options import positive_int
-from qpbench.sim import fly_lap
+from qpbench.measure.stats import collector_paused
 from qpbench.solvers import backend_class, make_backend
-from qpbench.stats import collector_paused
-from qpbench.track import load_track
-from qpbench.world import ConstraintForm, World
+from qpbench.world.sim import fly_lap
+from qpbench.world.track import load_track
 
 
 class StepTimer:
@@ -138,7 +138,7 @@ def main() -> None:
     if args.laps_only:
         return
     t0 = time.perf_counter()
-    from qpbench.experiment import Case, RunOptions, run_case
+    from qpbench.run.experiment import Case, RunOptions, run_case
     for controller_name in ("mpc", "lmpc"):
         run_case(world, Case(controller_name, solvers[0], "hot", "default", "paper",
                              args.constraints), RunOptions(laps=30))

@@ -23,12 +23,12 @@ import scipy
 from threadpoolctl import threadpool_limits
 
 import qpbench
-from qpbench.controllers.lqr import LQRController, affine_lqr
-from qpbench.drone import POSITION, DroneModel
-from qpbench.results import cpu_model
-from qpbench.sim import fly_lap
-from qpbench.track import load_track
-from qpbench.waypoints import Waypoints
+from qpbench.control.lqr import LQRController, affine_lqr
+from qpbench.results.files import cpu_model
+from qpbench.world.drone import POSITION, DroneModel
+from qpbench.world.sim import fly_lap
+from qpbench.world.track import load_track
+from qpbench.world.waypoints import Waypoints
 
 HORIZON = 30
 TARGET_SINGLE_US = 20.0

@@ -51,7 +51,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.runs):
             argv = options(rng, Path(tmp) / f"run{i}")
-            proc = subprocess.run([sys.executable, "-m", "qpbench.cli", *argv],
+            proc = subprocess.run([sys.executable, "-m", "qpbench.cli.main", *argv],
                                   capture_output=True, text=True)
             bad = proc.returncode != 0 or "Traceback" in proc.stderr
             failures += bad

@@ -118,7 +118,7 @@ def affine_step(
     """``out = A x + B u + C``, each row summed in column order (x's, then u's).
 
     The one affine step of the project: the warm start's predicted last state and the
-    simulation's plant (:mod:`qpbench.drone`) both take it, so they round alike.
+    simulation's plant (:mod:`qpbench.world.drone`) both take it, so they round alike.
     """
     for i in range(out.size):
         acc = 0.0

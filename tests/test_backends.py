@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 
 from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
-from qpbench.controllers.receding import SOLVE_FIELDS, CaseStopped, RecedingController
-from qpbench.controllers.safe_set import SEARCH_AHEAD, SEARCH_BACK, LMPCParameters, SafeSet
-from qpbench.drone import INPUT_BOUND, POSITION
+from qpbench.control.receding import SOLVE_FIELDS, CaseStopped, RecedingController
+from qpbench.control.safe_set import SEARCH_AHEAD, SEARCH_BACK, LMPCParameters, SafeSet
+from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import ConfigError, SolverNotAvailable, Unsupported
-from qpbench.metrics import ResidualChecker
+from qpbench.measure.residuals import ResidualChecker
 from qpbench.solvers import Status, available, backend_class, known, make_backend, resolve
 from qpbench.solvers.profiles import TOLERANCE_SETTINGS
-from qpbench.track import load_track
-from qpbench.world import ConstraintForm, World
+from qpbench.world.drone import INPUT_BOUND, POSITION
+from qpbench.world.track import load_track
 
 
 @dataclass(frozen=True)
@@ -391,7 +391,7 @@ def test_lmpc_first_failure_falls_back_on_the_previous_lap(world):
 
 @needs_piqp
 def test_mpc_stops_without_a_plan(world):
-    from qpbench.controllers.mpc import MPCParameters
+    from qpbench.control.mpc import MPCParameters
 
     formulation = world.mpc(ConstraintForm.named("paper"))
     params = MPCParameters(formulation, world.waypoints)

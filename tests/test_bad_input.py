@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from qpbench.cli import main
+from qpbench.cli.main import main
 
 TRACK_HEAD = 'name = "t"\nwidth = 10\nheight = 10\n'
 

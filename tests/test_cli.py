@@ -3,9 +3,9 @@ import re
 
 import pytest
 
-from qpbench.cli import main
+from qpbench.cli.main import main
 from qpbench.errors import QPBenchError
-from qpbench.results import FORMAT, VERSION, load_results
+from qpbench.results.files import FORMAT, VERSION, load_results
 from qpbench.solvers import available, known
 
 
@@ -126,7 +126,7 @@ def test_list_shows_installed_backends(capsys):
 def test_progress_bars_on_a_terminal_and_log_lines_elsewhere(capsys, caplog):
     from types import SimpleNamespace
 
-    from qpbench.progress import RunProgress
+    from qpbench.cli.progress import RunProgress
 
     case = SimpleNamespace(id="lmpc/x")
     lap = SimpleNamespace(lap_time_s=40.0, max_excursion_m=0.0)
@@ -146,9 +146,9 @@ def test_progress_bars_on_a_terminal_and_log_lines_elsewhere(capsys, caplog):
 def test_laps_are_flown_with_the_garbage_collector_paused(gc_during_solves):
     import gc
 
-    import qpbench.experiment as experiment
-    from qpbench.track import load_track
-    from qpbench.world import World
+    import qpbench.run.experiment as experiment
+    from qpbench.control.scenario import World
+    from qpbench.world.track import load_track
 
     seen = gc_during_solves(experiment)
     case = experiment.Case("mpc", "piqp", "hot", "default", "loop", "safe")

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from qpbench.cli import main
-from qpbench.results import load_results
+from qpbench.cli.main import main
+from qpbench.results.files import load_results
 
 DATA = Path(__file__).parent / "data" / "small-run"
 

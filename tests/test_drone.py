@@ -4,7 +4,7 @@ import re
 import numpy as np
 import pytest
 
-from qpbench.drone import (
+from qpbench.world.drone import (
     DT,
     N_INPUTS,
     N_STATES,

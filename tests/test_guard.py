@@ -6,12 +6,12 @@ import time
 import numpy as np
 import pytest
 
-from qpbench.controllers.receding import SOLVE_FIELDS, RecedingController
-from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+from qpbench.control.receding import SOLVE_FIELDS, RecedingController
+from qpbench.control.safe_set import LMPCParameters, SafeSet
+from qpbench.control.scenario import ConstraintForm, World
 from qpbench.solvers import Status, backend_class, make_backend
 from qpbench.solvers.guard import GuardedBackend
-from qpbench.track import load_track
-from qpbench.world import ConstraintForm, World
+from qpbench.world.track import load_track
 
 PIQP = backend_class("piqp")
 LIMIT_S = 5.0

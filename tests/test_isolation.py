@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from conftest import IN_GUARD
 
-from qpbench.cli import main
-from qpbench.results import load_results
+from qpbench.cli.main import main
+from qpbench.results.files import load_results
 from qpbench.solvers import SolveResult, backend_class, register, unregister
 
 PIQP = backend_class("piqp")
@@ -221,7 +221,7 @@ def test_resume_takes_no_other_options(tmp_path, capsys):
 
 def test_sigkill_then_resume_keeps_finished_cases_and_completes_the_rest(tmp_path):
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "qpbench.cli", "--solvers", "piqp,osqp,clarabel",
+    command = [sys.executable, "-m", "qpbench.cli.main", "--solvers", "piqp,osqp,clarabel",
                "--controllers", "lqr,mpc", "--track", "loop", "--no-replay", "-q",
                "--out", str(out)]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,

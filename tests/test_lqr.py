@@ -4,17 +4,17 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from qpbench.controllers.lqr import (
+from qpbench.control.lqr import (
     RICCATI_MAX_ITER,
     AffineGain,
     LQRController,
     TargetRule,
     affine_lqr,
 )
-from qpbench.drone import N_STATES, POSITION, DroneModel, S, U
 from qpbench.errors import QPBenchError
-from qpbench.track import load_track
-from qpbench.waypoints import Waypoints
+from qpbench.world.drone import N_STATES, POSITION, DroneModel, S, U
+from qpbench.world.track import load_track
+from qpbench.world.waypoints import Waypoints
 
 Q, R = np.eye(10), np.eye(3)
 

@@ -6,9 +6,9 @@ import qpsolvers
 
 from formulations.qp import QPUpdate
 from formulations.split import Split, to_qpsolvers
-from qpbench.metrics import ResidualChecker
-from qpbench.track import load_track
-from qpbench.world import ConstraintForm, World
+from qpbench.control.scenario import ConstraintForm, World
+from qpbench.measure.residuals import ResidualChecker
+from qpbench.world.track import load_track
 
 
 @pytest.fixture(scope="module")
@@ -18,7 +18,7 @@ def world():
 
 def lmpc_qp(world, form):
     """An LMPC QP of the LQR lap, 300 steps in, with its current values."""
-    from qpbench.controllers.safe_set import LMPCParameters, SafeSet
+    from qpbench.control.safe_set import LMPCParameters, SafeSet
 
     lap = world.lqr_lap
     safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from qpbench.cli import main
+from qpbench.cli.main import main
 
 DATA = Path(__file__).parent / "data" / "small-run"
 

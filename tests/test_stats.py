@@ -3,7 +3,7 @@ import gc
 import numpy as np
 import pytest
 
-from qpbench.stats import collector_paused, shifted_geomean, summary
+from qpbench.measure.stats import collector_paused, shifted_geomean, summary
 
 
 def test_shifted_geomean_between_geometric_and_arithmetic():

@@ -2,11 +2,11 @@
 
 import pytest
 
-from qpbench.cli import main
+from qpbench.cli.main import main
 from qpbench.errors import QPBenchError
-from qpbench.results import load_results
+from qpbench.results.files import load_results
+from qpbench.run.sweep import load_sweep
 from qpbench.solvers import register, unregister
-from qpbench.sweep import load_sweep
 
 GRID = """
 [sweep]

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import qpsolvers
 
-from qpbench.cli import main
-from qpbench.controllers.receding import SOLVE_FIELDS, RecedingController
-from qpbench.controllers.safe_set import LMPCParameters, SafeSet
-from qpbench.metrics import ResidualChecker
-from qpbench.replay import Reference, performance_profile, reference, replay
+from qpbench.cli.main import main
+from qpbench.control.receding import SOLVE_FIELDS, RecedingController
+from qpbench.control.safe_set import LMPCParameters, SafeSet
+from qpbench.control.scenario import ConstraintForm, World
+from qpbench.measure.replay import Reference, performance_profile, reference, replay
+from qpbench.measure.residuals import ResidualChecker
+from qpbench.measure.trace import TraceError, TraceRecorder, export_qp, load_qp, load_trace
 from qpbench.solvers import make_backend
-from qpbench.trace import TraceError, TraceRecorder, export_qp, load_qp, load_trace
-from qpbench.track import load_track
-from qpbench.world import ConstraintForm, World
+from qpbench.world.track import load_track
 
 STEPS = 25
 
@@ -88,7 +88,7 @@ def test_replay_repeats_the_closed_loop_solves(recorded):
 
 
 def test_replay_interleaves_the_repeats_of_every_combination(recorded, tmp_path, monkeypatch):
-    import qpbench.replay as replay_module
+    import qpbench.measure.replay as replay_module
 
     order = []
     real = replay_module.ReplayPass.solve
@@ -113,7 +113,7 @@ def test_replay_interleaves_the_repeats_of_every_combination(recorded, tmp_path,
 
 
 def test_an_interrupted_replay_keeps_the_turns_it_finished(recorded, tmp_path, monkeypatch):
-    import qpbench.replay as replay_module
+    import qpbench.measure.replay as replay_module
 
     real = replay_module.ReplayPass.solve
 
@@ -133,7 +133,7 @@ def test_an_interrupted_replay_keeps_the_turns_it_finished(recorded, tmp_path, m
 
 
 def test_replay_passes_in_turns_solve_as_passes_in_one_go(recorded):
-    import qpbench.replay as replay_module
+    import qpbench.measure.replay as replay_module
 
     trace = load_trace(recorded[0])
     ref = reference(trace)
@@ -152,7 +152,7 @@ def test_replay_passes_in_turns_solve_as_passes_in_one_go(recorded):
 def test_replay_times_its_solves_with_the_garbage_collector_paused(recorded, gc_during_solves):
     import gc
 
-    import qpbench.replay as replay_module
+    import qpbench.measure.replay as replay_module
 
     trace = load_trace(recorded[0])
     ref = reference(trace)

@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qpbench.geometry import frames
-from qpbench.track import load_track
-from qpbench.waypoints import WAYPOINTS, Waypoints
+from qpbench.world.geometry import frames
+from qpbench.world.track import load_track
+from qpbench.world.waypoints import WAYPOINTS, Waypoints
 
 TOL = 1e-9
 TRACKS = ["paper", "loop"]

@@ -6,7 +6,7 @@ relative ones to 0. A profile changes tolerances only: iteration limits stay the
 own, so a solver that cannot reach a tolerance on these problems fails in bounded time
 and the failure is recorded.
 
-The harness judges every answer itself (:mod:`qpbench.metrics`): it accepts a solution
+The harness judges every answer itself (:mod:`qpbench.measure.residuals`): it accepts a solution
 whose relative primal and dual residuals are within the profile's tolerance (1e-3 for
 ``default``). A relative residual never exceeds the absolute one, so an answer that meets
 the solver's absolute settings passes.

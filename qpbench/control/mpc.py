@@ -16,8 +16,8 @@ import numpy as np
 
 from formulations.mpc import MPCFormulation
 from formulations.qp import QPUpdate
-from qpbench.drone import N_STATES, POSITION
-from qpbench.waypoints import Tube, Waypoints
+from qpbench.world.drone import N_STATES, POSITION
+from qpbench.world.waypoints import Tube, Waypoints
 
 MPC_LEAD_M = 30.0
 """How far ahead of the drone the MPC target sits, along the centreline (m)."""

@@ -5,14 +5,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from qpbench import figures
-from qpbench.compare import compare, github_benchmark
 from qpbench.errors import ConfigError, QPBenchError
-from qpbench.report import write_report
-from qpbench.results import load_results
+from qpbench.measure.trace import export_qp, load_trace
+from qpbench.report import figures
+from qpbench.report.compare import compare, github_benchmark
+from qpbench.report.markdown import write_report
+from qpbench.results.files import load_results
 from qpbench.solvers import available, backend_class, known
-from qpbench.trace import export_qp, load_trace
-from qpbench.track import load_track
+from qpbench.world.track import load_track
 
 
 def list_backends(args: argparse.Namespace) -> int:

@@ -35,7 +35,7 @@ import scipy.sparse as sp
 from formulations.qp import Block, Layout, QPUpdate, SparseQP, WarmStart
 from qpbench import __version__
 from qpbench.errors import QPBenchError
-from qpbench.results import atomic_write
+from qpbench.results.files import atomic_write
 
 FORMAT = "qpbench-trace"
 VERSION = 1

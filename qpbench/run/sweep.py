@@ -37,12 +37,12 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from qpbench.control.scenario import CONSTRAINTS, World
 from qpbench.errors import ConfigError, QPBenchError
-from qpbench.experiment import CONTROLLERS, Case, CaseRun, RunOptions, run_case, solve_summary
+from qpbench.run.experiment import CONTROLLERS, Case, CaseRun, RunOptions, run_case, solve_summary
 from qpbench.solvers import MODES, PROFILES, resolve
 from qpbench.solvers.guard import SOLVE_LIMIT_S
-from qpbench.track import load_track
-from qpbench.world import CONSTRAINTS, World
+from qpbench.world.track import load_track
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -163,7 +163,7 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]],
     """
     from threadpoolctl import threadpool_limits
 
-    from qpbench.isolation import run_isolated
+    from qpbench.run.isolation import run_isolated
 
     with threadpool_limits(limits=1):
         world = _world(point.track, point.horizon, point.safe_set_points)
@@ -227,9 +227,9 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
                   say: Callable[[str], None], timeout_s: float = 3600.0,
                   solve_limit_s: float = SOLVE_LIMIT_S) -> int:
     """``qpbench sweep FILE``: run the grid, write results as points finish, then the report."""
-    from qpbench.controllers.receding import SOLVE_FIELDS
-    from qpbench.report import write_report
-    from qpbench.results import ResultsWriter, metadata
+    from qpbench.control.receding import SOLVE_FIELDS
+    from qpbench.report.markdown import write_report
+    from qpbench.results.files import ResultsWriter, metadata
     from qpbench.solvers import backend_class
 
     points = load_sweep(path)

@@ -17,7 +17,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
-from qpbench.choice import call_ms
+from qpbench.report.choice import call_ms
 
 
 @dataclass

@@ -30,7 +30,7 @@ import numpy as np
 from formulations.qp import QPUpdate, WarmStart
 from formulations.receding import RecedingQP
 from qpbench.errors import QPBenchError
-from qpbench.metrics import ResidualChecker, Residuals
+from qpbench.measure.residuals import ResidualChecker, Residuals
 from qpbench.solvers import SolveResult, Status
 
 SOLVE_FIELDS = (
@@ -82,7 +82,7 @@ class Solver(Protocol):
 
 
 class Recorder(Protocol):
-    """Keeps the QP sequence (:class:`qpbench.trace.TraceRecorder`)."""
+    """Keeps the QP sequence (:class:`qpbench.measure.trace.TraceRecorder`)."""
 
     def record(self, update: QPUpdate, hint: WarmStart | None) -> None:
         """Keep one step's update and hint."""

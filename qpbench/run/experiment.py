@@ -18,17 +18,17 @@ from typing import Any
 
 import numpy as np
 
-from qpbench.controllers.mpc import MPCParameters
-from qpbench.controllers.receding import SOLVE_FIELDS, CaseStopped, RecedingController
-from qpbench.controllers.safe_set import LMPCParameters, SafeSet
-from qpbench.drone import DT, INPUT_BOUND
+from qpbench.control.mpc import MPCParameters
+from qpbench.control.receding import SOLVE_FIELDS, CaseStopped, RecedingController
+from qpbench.control.safe_set import LMPCParameters, SafeSet
+from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import QPBenchError, Unsupported
-from qpbench.sim import LapLimits, LapResult, fly_lap
+from qpbench.measure.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
+from qpbench.measure.trace import TraceRecorder
 from qpbench.solvers import backend_class, make_backend
 from qpbench.solvers.guard import SOLVE_LIMIT_S, GuardedBackend
-from qpbench.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
-from qpbench.trace import TraceRecorder
-from qpbench.world import ConstraintForm, World
+from qpbench.world.drone import DT, INPUT_BOUND
+from qpbench.world.sim import LapLimits, LapResult, fly_lap
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +66,7 @@ class RunOptions:
     budget_ms: float | None = None
     """A real-time budget per backend call; the results count the calls over it."""
     record: bool = False
-    """Record the case's QP sequence (:class:`qpbench.trace.TraceRecorder`)."""
+    """Record the case's QP sequence (:class:`qpbench.measure.trace.TraceRecorder`)."""
     solve_limit_s: float = SOLVE_LIMIT_S
     """How long a worker waits for one solve before it counts as hung (:mod:`.isolation`)."""
     guarded: bool = False

@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from qpbench import figures
-from qpbench.choice import call_ms, recommend, success_rate
 from qpbench.errors import QPBenchError
-from qpbench.results import atomic_write, load_results
-from qpbench.track import Track, load_track, parse_track
+from qpbench.report import figures
+from qpbench.report.choice import call_ms, recommend, success_rate
+from qpbench.results.files import atomic_write, load_results
+from qpbench.world.track import Track, load_track, parse_track
 
 
 def write_report(out: Path) -> Path:

@@ -14,12 +14,12 @@ import numpy as np
 from formulations.horizon import AffineModel, Boxes, Horizon, TrackSlack
 from formulations.lmpc import LMPCFormulation
 from formulations.mpc import MPCFormulation
-from qpbench.controllers.lqr import AffineGain, LQRController, affine_lqr
-from qpbench.drone import INPUT_BOUND, N_INPUTS, N_STATES, POSITION, STATE_BOUND, DroneModel
+from qpbench.control.lqr import AffineGain, LQRController, affine_lqr
 from qpbench.errors import ConfigError
-from qpbench.sim import LapResult, fly_lap
-from qpbench.track import Track
-from qpbench.waypoints import Waypoints
+from qpbench.world.drone import INPUT_BOUND, N_INPUTS, N_STATES, POSITION, STATE_BOUND, DroneModel
+from qpbench.world.sim import LapResult, fly_lap
+from qpbench.world.track import Track
+from qpbench.world.waypoints import Waypoints
 
 HORIZON = 30
 SAFE_SET_POINTS = 60

@@ -15,9 +15,9 @@ from typing import Protocol
 
 import numpy as np
 
-from qpbench.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel
-from qpbench.kernels import lap_step
-from qpbench.waypoints import Waypoints
+from qpbench.world._kernels import lap_step
+from qpbench.world.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel
+from qpbench.world.waypoints import Waypoints
 
 MAX_LAP_STEPS = 6000
 """Steps (300 s) after which a lap that has not finished is ended as failed."""
@@ -145,7 +145,7 @@ def fly_lap(
 
 
 def _bind_step(model: DroneModel, waypoints: Waypoints) -> tuple:
-    """The leading arguments of :func:`qpbench.kernels.lap_step`: plant and track tables."""
+    """The leading arguments of :func:`qpbench.world._kernels.lap_step`: plant and track tables."""
     return (model.A, model.B, model.C, POSITION, waypoints.bound, *waypoints.search(),
             *waypoints.geometry())
 

@@ -8,19 +8,19 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
-from qpbench import options as opt
-from qpbench.controllers.receding import SOLVE_FIELDS
-from qpbench.experiment import CONTROLLERS, Case, RunOptions, plan_cases, run_case
-from qpbench.isolation import run_isolated, run_parallel
-from qpbench.progress import OnLap, RunProgress
-from qpbench.replay import run_replay
-from qpbench.report import write_report
-from qpbench.results import ResultsWriter, metadata
-from qpbench.sim import LapLimits
+from qpbench.cli import options as opt
+from qpbench.cli.progress import OnLap, RunProgress
+from qpbench.control.receding import SOLVE_FIELDS
+from qpbench.control.scenario import CONSTRAINTS, World
+from qpbench.measure.replay import run_replay
+from qpbench.measure.trace import TraceRecorder
+from qpbench.report.markdown import write_report
+from qpbench.results.files import ResultsWriter, metadata
+from qpbench.run.experiment import CONTROLLERS, Case, RunOptions, plan_cases, run_case
+from qpbench.run.isolation import run_isolated, run_parallel
 from qpbench.solvers import MODES, PROFILES, backend_class
-from qpbench.trace import TraceRecorder
-from qpbench.track import Track, load_track
-from qpbench.world import CONSTRAINTS, World
+from qpbench.world.sim import LapLimits
+from qpbench.world.track import Track, load_track
 
 
 @dataclass(frozen=True)

@@ -34,13 +34,13 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from qpbench.controllers.receding import failure_reason
+from qpbench.control.receding import failure_reason
 from qpbench.errors import QPBenchError, SolverNotAvailable, Unsupported
-from qpbench.metrics import ResidualChecker
-from qpbench.results import atomic_write, json_default, metadata
+from qpbench.measure.residuals import ResidualChecker
+from qpbench.measure.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
+from qpbench.measure.trace import Trace, load_trace
+from qpbench.results.files import atomic_write, json_default, metadata
 from qpbench.solvers import SolveResult, Status, backend_class, make_backend
-from qpbench.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
-from qpbench.trace import Trace, load_trace
 
 REPLAY_FORMAT, REPLAY_VERSION = "qpbench-replay", 1
 REFERENCE_SOLVERS = ("piqp", "clarabel")

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpbench.drone import N_STATES, POSITION, DroneModel
 from qpbench.errors import QPBenchError
-from qpbench.waypoints import Waypoints
+from qpbench.world.drone import N_STATES, POSITION, DroneModel
+from qpbench.world.waypoints import Waypoints
 
 RICCATI_TOL = 1e-10
 """Relative change of the Riccati matrix at which the recursion has converged."""

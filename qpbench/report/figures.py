@@ -17,8 +17,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from qpbench.geometry import Centreline  # noqa: E402
-from qpbench.track import Track  # noqa: E402
+from qpbench.world.geometry import Centreline  # noqa: E402
+from qpbench.world.track import Track  # noqa: E402
 
 PAPER_LMPC_S = 59.05
 """The paper's LMPC lap time after 30 laps (OSQP)."""

@@ -3,7 +3,7 @@
 A track is a width, a height and a sequence of segments. A segment is a straight
 (``length``) or an arc (``radius``, nonzero, positive to the left or up, with ``length``
 or ``angle`` in degrees), with ``vertical = true`` for arcs that curve up or down. The
-geometry (centreline, frames, waypoints, projection) lives in :mod:`qpbench.geometry`.
+geometry (centreline, frames, waypoints, projection) lives in :mod:`qpbench.world.geometry`.
 """
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ class Track:
 
 def bundled_tracks() -> list[str]:
     """Names of the tracks shipped with qpbench."""
-    folder = resources.files("qpbench.tracks")
+    folder = resources.files("qpbench.world.tracks")
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
@@ -141,7 +141,7 @@ def load_track(name_or_path: str | Path) -> Track:
 
 def _read_track_text(name_or_path: str) -> tuple[str, str]:
     if name_or_path in bundled_tracks():
-        ref = resources.files("qpbench.tracks") / f"{name_or_path}.toml"
+        ref = resources.files("qpbench.world.tracks") / f"{name_or_path}.toml"
         return ref.read_text(encoding="utf-8"), f"'{name_or_path}'"
     path = Path(name_or_path)
     if not path.is_file():
@@ -237,7 +237,7 @@ def _positive_length(raw: dict[str, Any], where: str) -> float:
 
 
 def _check_closure(track: Track, where: str) -> None:
-    from qpbench.geometry import closure_gap
+    from qpbench.world.geometry import closure_gap
 
     gap_m, gap_deg = closure_gap(track)
     if gap_m > CLOSURE_TOL_M or gap_deg > CLOSURE_TOL_DEG:

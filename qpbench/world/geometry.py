@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpbench.track import Track
+from qpbench.world.track import Track
 
 
 def frames(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:

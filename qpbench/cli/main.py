@@ -13,19 +13,19 @@ from pathlib import Path
 from typing import NoReturn
 
 from qpbench import __version__
-from qpbench import options as opt
-from qpbench.commands import COMMANDS
+from qpbench.cli import options as opt
+from qpbench.cli.commands import COMMANDS
+from qpbench.cli.runner import run_command
+from qpbench.control.scenario import HORIZON, SAFE_SET_POINTS
 from qpbench.errors import QPBenchError
-from qpbench.experiment import CONTROLLERS, LAPS
-from qpbench.isolation import CASE_TIMEOUT_S
-from qpbench.replay import run_replay
-from qpbench.results import load_results
-from qpbench.runner import run_command
-from qpbench.sim import LapLimits
+from qpbench.measure.replay import run_replay
+from qpbench.results.files import load_results
+from qpbench.run.experiment import CONTROLLERS, LAPS
+from qpbench.run.isolation import CASE_TIMEOUT_S
+from qpbench.run.sweep import sweep_command
 from qpbench.solvers import MODES, PROFILES
 from qpbench.solvers.guard import SOLVE_LIMIT_S
-from qpbench.sweep import sweep_command
-from qpbench.world import HORIZON, SAFE_SET_POINTS
+from qpbench.world.sim import LapLimits
 
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track", "sweep")
 log = logging.getLogger("qpbench")

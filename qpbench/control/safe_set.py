@@ -18,9 +18,9 @@ import numpy as np
 
 from formulations.lmpc import LMPCFormulation
 from formulations.qp import QPUpdate
-from qpbench.drone import DT, POSITION
-from qpbench.kernels import nearest_around
-from qpbench.waypoints import Tube, Waypoints
+from qpbench.control._kernels import nearest_around
+from qpbench.world.drone import DT, POSITION
+from qpbench.world.waypoints import Tube, Waypoints
 
 GAMMA_SS = 1e4
 """Weight of one second of lap time in the cost-to-go (NOTES)."""

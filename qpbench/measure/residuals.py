@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from formulations.qp import SparseQP
-from qpbench.kernels import residuals
+from qpbench.measure._kernels import residuals
 
 
 class Residuals(NamedTuple):
@@ -57,7 +57,7 @@ class ResidualChecker:
 
     It reads the QP's values as they are at each call, through the arrays it binds once
     (a :class:`~formulations.qp.SparseQP` is written in place, never rebound), in one
-    compiled pass (:func:`qpbench.kernels.residuals`): a check runs after every solve, so
+    compiled pass (:func:`qpbench.world._kernels.residuals`): a check runs after every solve, so
     its cost is harness overhead.
     """
 

@@ -26,9 +26,9 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
 
-from qpbench.geometry import Centreline, frames
-from qpbench.kernels import nearest_waypoint, project_many, project_near
-from qpbench.track import Track
+from qpbench.world._kernels import nearest_waypoint, project_many, project_near
+from qpbench.world.geometry import Centreline, frames
+from qpbench.world.track import Track
 
 WAYPOINTS = 5000
 """Waypoints along the centreline (NOTES: about 0.13 m apart on the paper track)."""
@@ -129,17 +129,17 @@ class Waypoints:
     def project_one(self, point: np.ndarray, hint: int) -> tuple[float, float, float, int]:
         """Track coordinates ``(s, e_l, e_n, index)`` of one point, searched around ``hint``.
 
-        One compiled call (:func:`qpbench.kernels.project_near`): the simulation and MPC
+        One compiled call (:func:`qpbench.world._kernels.project_near`): the simulation and MPC
         project the drone at every step.
         """
         return project_near(*self.search(), *self.geometry(), point, hint)
 
     def search(self) -> tuple:
-        """The tables the hinted search reads (see :func:`qpbench.kernels.window_nearest`)."""
+        """The tables the hinted search reads (:func:`~qpbench.world._kernels.window_nearest`)."""
         return self._padded, self.window, self.count
 
     def geometry(self) -> tuple:
-        """The tables the projection kernels read (see :func:`qpbench.kernels.project_at`)."""
+        """The tables the projection kernels read (:func:`~qpbench.world._kernels.project_at`)."""
         return (self.p, self.frame_t, self.s, self.kappa, self._segment, self._neighbour,
                 self.length)
 

@@ -30,9 +30,18 @@ from dataclasses import replace
 from multiprocessing.connection import Connection
 from typing import Any
 
-from qpbench.experiment import Case, CaseOutcome, CaseRun, Lap, RunOptions, Watch, collect, fly_case
-from qpbench.sim import LapResult
-from qpbench.world import World
+from qpbench.control.scenario import World
+from qpbench.run.experiment import (
+    Case,
+    CaseOutcome,
+    CaseRun,
+    Lap,
+    RunOptions,
+    Watch,
+    collect,
+    fly_case,
+)
+from qpbench.world.sim import LapResult
 
 CASE_TIMEOUT_S = 3600.0
 """Default wall-clock limit of one case."""

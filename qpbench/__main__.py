@@ -1,0 +1,7 @@
+"""``python -m qpbench``: the same as the ``qpbench`` command."""
+
+import sys
+
+from qpbench.cli.main import main
+
+sys.exit(main())

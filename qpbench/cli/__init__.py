@@ -1,0 +1,1 @@
+"""The ``qpbench`` command line: argparse, dispatch and progress; the only layer that prints."""

@@ -1,1 +1,0 @@
-"""Controllers that fly the drone: LQR, and receding-horizon MPC and LMPC."""

@@ -1,0 +1,1 @@
+"""Markdown reports, figures, the solver choice and comparisons, made from files only."""

@@ -1,0 +1,1 @@
+"""Versioned results files: atomic writes, loading with checks, provenance."""
