@@ -27,3 +27,19 @@ class SolverError(QPBenchError):
 
 class SolverNotAvailable(SolverError):
     """A backend is known but its solver package is not installed."""
+
+
+class UsageError(QPBenchError):
+    """Bad command-line input: an option's value, or options that do not go together."""
+
+
+class ResultsError(QPBenchError):
+    """A results file or directory cannot be read, written or resumed."""
+
+
+class TraceError(QPBenchError):
+    """A trace file (a recorded QP sequence) or an exported QP is malformed or unreadable."""
+
+
+class CaseStopped(QPBenchError):
+    """A solve failed before any plan existed to fall back on: the case cannot go on."""

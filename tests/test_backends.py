@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
-from qpbench.control.receding import SOLVE_FIELDS, CaseStopped, RecedingController
+from qpbench.control.receding import SOLVE_FIELDS, RecedingController
 from qpbench.control.safe_set import SEARCH_AHEAD, SEARCH_BACK, LMPCParameters, SafeSet
 from qpbench.control.scenario import ConstraintForm, World
-from qpbench.errors import ConfigError, SolverNotAvailable, Unsupported
+from qpbench.errors import CaseStopped, ConfigError, SolverNotAvailable, Unsupported
 from qpbench.measure.residuals import ResidualChecker
 from qpbench.solvers import Status, available, backend_class, known, make_backend, resolve
 from qpbench.solvers.profiles import TOLERANCE_SETTINGS

@@ -11,9 +11,10 @@ from qpbench.cli.main import main
 from qpbench.control.receding import SOLVE_FIELDS, RecedingController
 from qpbench.control.safe_set import LMPCParameters, SafeSet
 from qpbench.control.scenario import ConstraintForm, World
+from qpbench.errors import TraceError
 from qpbench.measure.replay import Reference, performance_profile, reference, replay
 from qpbench.measure.residuals import ResidualChecker
-from qpbench.measure.trace import TraceError, TraceRecorder, export_qp, load_qp, load_trace
+from qpbench.measure.trace import TraceRecorder, export_qp, load_qp, load_trace
 from qpbench.solvers import make_backend
 from qpbench.world.track import load_track
 

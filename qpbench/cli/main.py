@@ -17,8 +17,9 @@ from qpbench.cli import options as opt
 from qpbench.cli.commands import COMMANDS
 from qpbench.cli.runner import run_command
 from qpbench.control.scenario import HORIZON, SAFE_SET_POINTS
-from qpbench.errors import QPBenchError
+from qpbench.errors import QPBenchError, UsageError
 from qpbench.measure.replay import run_replay
+from qpbench.report.markdown import write_report
 from qpbench.results.files import load_results
 from qpbench.run.experiment import CONTROLLERS, LAPS
 from qpbench.run.isolation import CASE_TIMEOUT_S
@@ -155,7 +156,7 @@ def _resumed(parser: argparse.ArgumentParser, argv: list[str], out: Path) -> arg
     """The options of the run in ``out``, to finish it."""
     others = [a for a in argv[1:] if not a.startswith("--resume") and a != str(out)]
     if others:
-        raise opt.UsageError(f"--resume DIR takes no other options (got {' '.join(others)}): "
+        raise UsageError(f"--resume DIR takes no other options (got {' '.join(others)}): "
                              "the run goes on with its own")
     stored = load_results(out)["meta"]["command"][1:]
     args = parser.parse_args([*stored, "--out", str(out)])
@@ -179,9 +180,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command in COMMANDS:
             return COMMANDS[args.command](args)
         if args.command == "sweep":
-            return sweep_command(args.file, args.out, argv, args.jobs, args.scheduler,
+            code = sweep_command(args.file, args.out, argv, args.jobs, args.scheduler,
                                  opt.settings(args.set), args.overwrite, print,
                                  args.case_timeout, args.solve_timeout)
+            print(f"report: {write_report(args.out)}")
+            return code
         if args.command == "replay":
             return run_replay(args.trace, args.out, argv, opt.solvers(args.solvers),
                               opt.choices(args.modes, MODES, "modes"),

@@ -6,12 +6,8 @@ import argparse
 import math
 from typing import Any
 
-from qpbench.errors import QPBenchError
+from qpbench.errors import UsageError
 from qpbench.solvers import available, resolve
-
-
-class UsageError(QPBenchError):
-    """Bad command-line input."""
 
 
 def choices(text: str, allowed: tuple[str, ...] | list[str], what: str) -> list[str]:

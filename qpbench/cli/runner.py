@@ -12,6 +12,7 @@ from qpbench.cli import options as opt
 from qpbench.cli.progress import OnLap, RunProgress
 from qpbench.control.receding import SOLVE_FIELDS
 from qpbench.control.scenario import CONSTRAINTS, World
+from qpbench.errors import UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.measure.trace import TraceRecorder
 from qpbench.report.markdown import write_report
@@ -53,7 +54,7 @@ def plan(args: argparse.Namespace) -> Plan:
                        track.name)
     solver_cases = [c for c in cases if c.solver is not None]
     if args.record is not None and len(solver_cases) != 1:
-        raise opt.UsageError(f"--record needs exactly one MPC or LMPC case, the options make "
+        raise UsageError(f"--record needs exactly one MPC or LMPC case, the options make "
                              f"{len(solver_cases)}")
     return Plan(cases, solvers, modes, profiles, settings, versions, track)
 
@@ -113,7 +114,7 @@ def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
         writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
         return writer
     if (args.out / "results.json").exists() and not args.overwrite:
-        raise opt.UsageError(f"'{args.out}' already holds a run's results: --resume "
+        raise UsageError(f"'{args.out}' already holds a run's results: --resume "
                              f"{args.out} finishes it, --overwrite replaces it")
     meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track.as_data(),
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,

@@ -29,7 +29,7 @@ import numpy as np
 
 from formulations.qp import QPUpdate, WarmStart
 from formulations.receding import RecedingQP
-from qpbench.errors import QPBenchError
+from qpbench.errors import CaseStopped
 from qpbench.measure.residuals import ResidualChecker, Residuals
 from qpbench.solvers import SolveResult, Status
 
@@ -40,10 +40,6 @@ SOLVE_FIELDS = (
     "duality_gap_rel",
 )
 """Columns of the per-solve record; the last seven are the fields of :class:`Residuals`."""
-
-
-class CaseStopped(QPBenchError):
-    """A solve failed before any plan existed to fall back on."""
 
 
 class StepParameters(Protocol):

@@ -35,7 +35,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from qpbench.control.receding import failure_reason
-from qpbench.errors import QPBenchError, SolverNotAvailable, Unsupported
+from qpbench.errors import QPBenchError, ResultsError, SolverNotAvailable, Unsupported
 from qpbench.measure.residuals import ResidualChecker
 from qpbench.measure.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
 from qpbench.measure.trace import Trace, load_trace
@@ -225,7 +225,7 @@ def run_replay(
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise QPBenchError(f"cannot create output directory '{out}': {exc}") from exc
+        raise ResultsError(f"cannot create output directory '{out}': {exc}") from exc
     meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "trace": trace.case,
             "qps": len(trace), "repeats": repeats}
     with threadpool_limits(limits=1):

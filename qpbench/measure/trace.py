@@ -34,15 +34,11 @@ import scipy.sparse as sp
 
 from formulations.qp import Block, Layout, QPUpdate, SparseQP, WarmStart
 from qpbench import __version__
-from qpbench.errors import QPBenchError
+from qpbench.errors import TraceError
 from qpbench.results.files import atomic_write
 
 FORMAT = "qpbench-trace"
 VERSION = 1
-
-
-class TraceError(QPBenchError):
-    """A trace file is missing, malformed or of another version."""
 
 
 class TraceRecorder:

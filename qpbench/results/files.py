@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from qpbench import __version__
-from qpbench.errors import QPBenchError
+from qpbench.errors import ResultsError
 
 FORMAT = "qpbench-results"
 VERSION = 1
@@ -112,7 +112,7 @@ class ResultsWriter:
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise QPBenchError(f"cannot create output directory '{out}': {exc}") from exc
+            raise ResultsError(f"cannot create output directory '{out}': {exc}") from exc
         self.out = out
         self.meta = meta
         self.cases: list[dict[str, Any]] = []
@@ -133,10 +133,10 @@ class ResultsWriter:
             with np.load(out / "laps.npz", allow_pickle=False) as data:
                 traces = {key: data[key] for key in data.files}
         except (OSError, ValueError) as exc:
-            raise QPBenchError(f"cannot resume '{out}': its tables are unreadable ({exc})") \
+            raise ResultsError(f"cannot resume '{out}': its tables are unreadable ({exc})") \
                 from exc
         if not rows or tuple(rows[0]) != writer.columns:
-            raise QPBenchError(f"cannot resume '{out}': solves.csv has other columns")
+            raise ResultsError(f"cannot resume '{out}': solves.csv has other columns")
         kept = {c["id"] for c in doc["cases"]}
         writer.cases = list(doc["cases"])
         csv.writer(writer._csv).writerows(r for r in rows[1:] if r and r[0] in kept)
@@ -185,13 +185,13 @@ def load_results(path: Path) -> dict[str, Any]:
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise QPBenchError(f"cannot read results '{path}': {exc.strerror or exc}") from exc
+        raise ResultsError(f"cannot read results '{path}': {exc.strerror or exc}") from exc
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise QPBenchError(f"results '{path}' is not valid JSON (truncated or corrupt?)") from exc
+        raise ResultsError(f"results '{path}' is not valid JSON (truncated or corrupt?)") from exc
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise QPBenchError(f"'{path}' is not a qpbench results file")
+        raise ResultsError(f"'{path}' is not a qpbench results file")
     if doc.get("version") != VERSION:
-        raise QPBenchError(
+        raise ResultsError(
             f"results '{path}' has format version {doc.get('version')!r}; "
             f"this qpbench reads version {VERSION}"
         )

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 
 from qpbench.control.mpc import MPCParameters
-from qpbench.control.receding import SOLVE_FIELDS, CaseStopped, RecedingController
+from qpbench.control.receding import SOLVE_FIELDS, RecedingController
 from qpbench.control.safe_set import LMPCParameters, SafeSet
 from qpbench.control.scenario import ConstraintForm, World
-from qpbench.errors import QPBenchError, Unsupported
+from qpbench.errors import CaseStopped, QPBenchError, Unsupported
 from qpbench.measure.stats import GEOMEAN_SHIFT_MS, collector_paused, summary
 from qpbench.measure.trace import TraceRecorder
 from qpbench.solvers import backend_class, make_backend

@@ -226,9 +226,11 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
                   settings: dict[str, dict[str, Any]], overwrite: bool,
                   say: Callable[[str], None], timeout_s: float = 3600.0,
                   solve_limit_s: float = SOLVE_LIMIT_S) -> int:
-    """``qpbench sweep FILE``: run the grid, write results as points finish, then the report."""
+    """``qpbench sweep FILE``: run the grid, writing the results as points finish.
+
+    The report is the command line's to write, from the files (:mod:`qpbench.report`).
+    """
     from qpbench.control.receding import SOLVE_FIELDS
-    from qpbench.report.markdown import write_report
     from qpbench.results.files import ResultsWriter, metadata
     from qpbench.solvers import backend_class
 
@@ -251,5 +253,5 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
 
     say(f"{len(points)} points on {where}")
     execute(points, settings, jobs, scheduler, done, timeout_s, solve_limit_s)
-    say(f"wrote {writer.results_path}; report: {write_report(out)}")
+    say(f"wrote {writer.results_path}")
     return 0
