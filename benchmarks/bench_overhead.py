@@ -20,10 +20,10 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from qpbench.cli.options import positive_int
-from qpbench.control.receding import SOLVE_FIELDS, RecedingController
-from qpbench.control.safe_set import LMPCParameters, SafeSet
+from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import QPBenchError
+from qpbench.measure.record import SOLVE_FIELDS
 from qpbench.measure.stats import collector_paused
 from qpbench.solvers import backend_class, make_backend
 from qpbench.world.sim import fly_lap
@@ -70,9 +70,7 @@ class Replay:
 
 
 def fly(world, form, formulation, backend, previous):
-    log = previous.log
-    safe_set = SafeSet.from_lap(log.x, log.u, previous.steps, world.waypoints, margin=form.margin)
-    controller = RecedingController(LMPCParameters(formulation, safe_set), backend)
+    controller = RecedingController(world.lmpc_parameters(formulation, previous, form), backend)
     timer = StepTimer(controller)
     with collector_paused():  # as the experiment flies its laps
         lap = fly_lap(world.model, world.waypoints, timer, extra_steps=world.K + world.N)
@@ -138,7 +136,8 @@ def main() -> None:
     if args.laps_only:
         return
     t0 = time.perf_counter()
-    from qpbench.run.experiment import Case, RunOptions, run_case
+    from qpbench.run.cases import Case, RunOptions
+    from qpbench.run.flight import run_case
     for controller_name in ("mpc", "lmpc"):
         run_case(world, Case(controller_name, solvers[0], "hot", "default", "paper",
                              args.constraints), RunOptions(laps=30))

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 
 from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
-from qpbench.control.receding import SOLVE_FIELDS, RecedingController
-from qpbench.control.safe_set import SEARCH_AHEAD, SEARCH_BACK, LMPCParameters, SafeSet
+from qpbench.control.receding import RecedingController
+from qpbench.control.safe_set import SEARCH_AHEAD, SEARCH_BACK
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import CaseStopped, ConfigError, SolverNotAvailable, Unsupported
+from qpbench.measure.record import SOLVE_FIELDS
 from qpbench.measure.residuals import ResidualChecker
 from qpbench.solvers import Status, available, backend_class, known, make_backend, resolve
 from qpbench.solvers.profiles import TOLERANCE_SETTINGS
@@ -191,10 +192,7 @@ def world():
 
 def lmpc_params(world, form_name="paper"):
     form = ConstraintForm.named(form_name)
-    lap = world.lqr_lap
-    log = lap.log
-    safe_set = SafeSet.from_lap(log.x, log.u, lap.steps, world.waypoints, margin=form.margin)
-    return LMPCParameters(world.lmpc(form), safe_set)
+    return world.lmpc_parameters(world.lmpc(form), world.lqr_lap, form)
 
 
 def test_lmpc_step_takes_the_safe_set_from_the_nearest_point(world):

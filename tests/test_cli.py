@@ -146,13 +146,14 @@ def test_progress_bars_on_a_terminal_and_log_lines_elsewhere(capsys, caplog):
 def test_laps_are_flown_with_the_garbage_collector_paused(gc_during_solves):
     import gc
 
-    import qpbench.run.experiment as experiment
+    import qpbench.run.flight as flight
     from qpbench.control.scenario import World
+    from qpbench.run.cases import Case, RunOptions
     from qpbench.world.track import load_track
 
-    seen = gc_during_solves(experiment)
-    case = experiment.Case("mpc", "piqp", "hot", "default", "loop", "safe")
-    run = experiment.run_case(World(load_track("loop")), case, experiment.RunOptions(laps=1))
+    seen = gc_during_solves(flight)
+    case = Case("mpc", "piqp", "hot", "default", "loop", "safe")
+    run = flight.run_case(World(load_track("loop")), case, RunOptions(laps=1))
     assert run.entry["status"] == "ok"
     assert seen and not any(seen)
     assert gc.isenabled()

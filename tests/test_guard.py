@@ -6,9 +6,9 @@ import time
 import numpy as np
 import pytest
 
-from qpbench.control.receding import SOLVE_FIELDS, RecedingController
-from qpbench.control.safe_set import LMPCParameters, SafeSet
+from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
+from qpbench.measure.record import SOLVE_FIELDS
 from qpbench.solvers import Status, backend_class, make_backend
 from qpbench.solvers.guard import GuardedBackend
 from qpbench.world.track import load_track
@@ -25,10 +25,7 @@ def world():
 
 def lmpc(world):
     form = ConstraintForm.named("safe")
-    lap = world.lqr_lap
-    safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints,
-                                margin=form.margin)
-    return LMPCParameters(world.lmpc(form), safe_set)
+    return world.lmpc_parameters(world.lmpc(form), world.lqr_lap, form)
 
 
 def fly(world, backend_of, steps):

@@ -18,11 +18,9 @@ def world():
 
 def lmpc_qp(world, form):
     """An LMPC QP of the LQR lap, 300 steps in, with its current values."""
-    from qpbench.control.safe_set import LMPCParameters, SafeSet
-
     lap = world.lqr_lap
-    safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints)
-    params = LMPCParameters(world.lmpc(ConstraintForm.named(form)), safe_set)
+    shape = ConstraintForm.named(form)
+    params = world.lmpc_parameters(world.lmpc(shape), lap, shape)
     for x in lap.log.x[:300]:
         params.write(x, None)
     return params.formulation.qp

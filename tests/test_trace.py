@@ -8,11 +8,12 @@ import pytest
 import qpsolvers
 
 from qpbench.cli.main import main
-from qpbench.control.receding import SOLVE_FIELDS, RecedingController
-from qpbench.control.safe_set import LMPCParameters, SafeSet
+from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import TraceError
-from qpbench.measure.replay import Reference, performance_profile, reference, replay
+from qpbench.measure.record import SOLVE_FIELDS
+from qpbench.measure.replay import Reference, reference, replay
+from qpbench.measure.replay_summary import ReplayRow, performance_profile
 from qpbench.measure.residuals import ResidualChecker
 from qpbench.measure.trace import TraceRecorder, export_qp, load_qp, load_trace
 from qpbench.solvers import make_backend
@@ -31,9 +32,7 @@ def recorded(world, tmp_path_factory):
     """25 closed-loop LMPC steps with PIQP, recorded; the controller's own records."""
     lap = world.lqr_lap
     form = ConstraintForm.named("safe")
-    safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, world.waypoints,
-                                margin=form.margin)
-    params = LMPCParameters(world.lmpc(form), safe_set)
+    params = world.lmpc_parameters(world.lmpc(form), lap, form)
     recorder = TraceRecorder(params.formulation.qp)
     controller = RecedingController(params, make_backend("piqp", params.formulation.qp),
                                     recorder=recorder)
@@ -145,7 +144,7 @@ def test_replay_passes_in_turns_solve_as_passes_in_one_go(recorded):
     for start in range(0, STEPS, 7):
         turns += a.solve(range(start, min(start + 7, STEPS)))
         b.solve(range(start, min(start + 7, STEPS)))
-    fields = replay_module.ROW_FIELDS
+    fields = ReplayRow._fields
     same = [fields.index(f) for f in ("step", "status", "iterations", "objective", "u0_error")]
     assert [[r[i] for i in same] for r in turns] == [[r[i] for i in same] for r in whole]
 

@@ -16,16 +16,13 @@ from qpbench import __version__
 from qpbench.cli import options as opt
 from qpbench.cli.commands import COMMANDS
 from qpbench.cli.runner import run_command
-from qpbench.control.scenario import HORIZON, SAFE_SET_POINTS
 from qpbench.errors import QPBenchError, UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
 from qpbench.results.files import load_results
-from qpbench.run.experiment import CONTROLLERS, LAPS
-from qpbench.run.isolation import CASE_TIMEOUT_S
+from qpbench.run.cases import DEFAULTS
 from qpbench.run.sweep import sweep_command
 from qpbench.solvers import MODES, PROFILES
-from qpbench.solvers.guard import SOLVE_LIMIT_S
 from qpbench.world.sim import LapLimits
 
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track", "sweep")
@@ -52,14 +49,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--solvers", default="osqp",
                      help="comma-separated backends, 'qpsolvers:NAME' for the generic path, "
                           "'all' for every installed one (default osqp)")
-    run.add_argument("--controllers", default=",".join(CONTROLLERS),
+    run.add_argument("--controllers", default=",".join(DEFAULTS.controllers),
                      help="lqr, mpc, lmpc (default all three)")
     run.add_argument("--track", default="paper", help="a bundled track name or a TOML file")
-    run.add_argument("--laps", type=opt.positive_int, default=LAPS, help="LMPC laps (default 30)")
-    run.add_argument("--horizon", type=opt.positive_int, default=HORIZON, metavar="N",
-                     help=f"MPC and LMPC horizon (default {HORIZON})")
-    run.add_argument("--safe-set-points", type=opt.positive_int, default=SAFE_SET_POINTS,
-                     metavar="K", help=f"LMPC's K_SS (default {SAFE_SET_POINTS})")
+    run.add_argument("--laps", type=opt.positive_int, default=DEFAULTS.laps,
+                     help=f"LMPC laps (default {DEFAULTS.laps})")
+    run.add_argument("--horizon", type=opt.positive_int, default=DEFAULTS.horizon, metavar="N",
+                     help=f"MPC and LMPC horizon (default {DEFAULTS.horizon})")
+    run.add_argument("--safe-set-points", type=opt.positive_int, default=DEFAULTS.safe_set_points,
+                     metavar="K", help=f"LMPC's K_SS (default {DEFAULTS.safe_set_points})")
     run.add_argument("--modes", default="hot", help=f"of {', '.join(MODES)} (default hot)")
     run.add_argument("--profiles", default="default", help=f"of {', '.join(PROFILES)}")
     run.add_argument("--constraints", default="safe",
@@ -79,13 +77,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="record the QP sequence of the run's one MPC or LMPC case")
     run.add_argument("--no-replay", dest="replay", action="store_false",
                      help="skip replaying the MPC lap's QPs across the run's backends")
-    run.add_argument("--case-timeout", type=opt.positive_float, default=CASE_TIMEOUT_S,
+    run.add_argument("--case-timeout", type=opt.positive_float, default=DEFAULTS.case_timeout_s,
                      metavar="S", help="wall-clock limit of one case, in its worker process "
-                                       f"(default {CASE_TIMEOUT_S:g})")
-    run.add_argument("--solve-timeout", type=opt.positive_float, default=SOLVE_LIMIT_S,
+                                       f"(default {DEFAULTS.case_timeout_s:g})")
+    run.add_argument("--solve-timeout", type=opt.positive_float, default=DEFAULTS.solve_limit_s,
                      metavar="S", help="a step longer than S seconds counts as hung: its case "
                                        "is flown again with each solve in a guard process "
-                                       f"that stops it after S (default {SOLVE_LIMIT_S:g})")
+                                       "that stops it after S "
+                                       f"(default {DEFAULTS.solve_limit_s:g})")
     run.add_argument("--jobs", type=opt.positive_int, default=1,
                      help="cases run side by side in worker processes (default 1: timings "
                           "from a loaded machine are marked as such)")
@@ -121,13 +120,13 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--out", type=Path, default=Path("qpbench-sweep"),
                      help="output directory (default ./qpbench-sweep)")
     swp.add_argument("--overwrite", action="store_true", help="replace results in --out")
-    swp.add_argument("--case-timeout", type=opt.positive_float, default=CASE_TIMEOUT_S,
+    swp.add_argument("--case-timeout", type=opt.positive_float, default=DEFAULTS.case_timeout_s,
                      metavar="S", help="wall-clock limit of one point on the local pool "
-                                       f"(default {CASE_TIMEOUT_S:g})")
-    swp.add_argument("--solve-timeout", type=opt.positive_float, default=SOLVE_LIMIT_S,
+                                       f"(default {DEFAULTS.case_timeout_s:g})")
+    swp.add_argument("--solve-timeout", type=opt.positive_float, default=DEFAULTS.solve_limit_s,
                      metavar="S", help="on the local pool, a step longer than S seconds gets "
                                        "its point flown again with guarded solves "
-                                       f"(default {SOLVE_LIMIT_S:g})")
+                                       f"(default {DEFAULTS.solve_limit_s:g})")
     trk = sub.add_parser("track", help="validate a track file and draw it (PNG)")
     trk.add_argument("file", help="a TOML track file or a bundled track name")
     trk.add_argument("--out", type=Path, default=None,

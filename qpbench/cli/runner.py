@@ -10,15 +10,16 @@ from threadpoolctl import threadpool_limits
 
 from qpbench.cli import options as opt
 from qpbench.cli.progress import OnLap, RunProgress
-from qpbench.control.receding import SOLVE_FIELDS
 from qpbench.control.scenario import CONSTRAINTS, World
 from qpbench.errors import UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.measure.trace import TraceRecorder
 from qpbench.report.markdown import write_report
 from qpbench.results.files import ResultsWriter, metadata
-from qpbench.run.experiment import CONTROLLERS, Case, RunOptions, plan_cases, run_case
+from qpbench.run.cases import CONTROLLERS, Case, RunOptions, plan_cases
+from qpbench.run.flight import run_case
 from qpbench.run.isolation import run_isolated, run_parallel
+from qpbench.run.summary import SOLVES_COLUMNS
 from qpbench.solvers import MODES, PROFILES, backend_class
 from qpbench.world.sim import LapLimits
 from qpbench.world.track import Track, load_track
@@ -110,7 +111,7 @@ def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
             track: Track) -> ResultsWriter:
     """A writer for a new run, or one that goes on with the run being resumed."""
     if args.resume is not None:
-        writer = ResultsWriter.resume(args.out, SOLVE_FIELDS)
+        writer = ResultsWriter.resume(args.out, SOLVES_COLUMNS)
         writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
         return writer
     if (args.out / "results.json").exists() and not args.overwrite:
@@ -119,7 +120,7 @@ def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
     meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track.as_data(),
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
             "solve_timeout_s": None if args.in_process else args.solve_timeout}
-    return ResultsWriter(args.out, meta, SOLVE_FIELDS)
+    return ResultsWriter(args.out, meta, SOLVES_COLUMNS)
 
 
 def _run_one(args: argparse.Namespace, world: World, case: Case, options: RunOptions,

@@ -23,6 +23,7 @@ guarded backend times it in its own process: :mod:`qpbench.solvers.guard`).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -30,16 +31,10 @@ import numpy as np
 from formulations.qp import QPUpdate, WarmStart
 from formulations.receding import RecedingQP
 from qpbench.errors import CaseStopped
-from qpbench.measure.residuals import ResidualChecker, Residuals
+from qpbench.measure.acceptance import failure_reason
+from qpbench.measure.record import SolveRecord
+from qpbench.measure.residuals import ResidualChecker
 from qpbench.solvers import SolveResult, Status
-
-SOLVE_FIELDS = (
-    "step", "status", "ok", "reason", "streak", "iterations", "setup_ns", "update_ns",
-    "solve_ns", "call_ns", "overhead_ns", "solver_time_s", "objective", "primal_residual",
-    "dual_residual", "duality_gap", "primal_residual_rel", "dual_residual_rel",
-    "duality_gap_rel",
-)
-"""Columns of the per-solve record; the last seven are the fields of :class:`Residuals`."""
 
 
 class StepParameters(Protocol):
@@ -102,7 +97,7 @@ class RecedingController:
         self.checker = ResidualChecker(self.formulation.qp)
         self._n, self._m = self.formulation.qp.n, self.formulation.qp.m
         self._n_shape, self._m_shape = (self._n,), (self._m,)
-        self.records: list[tuple] = []
+        self.records: list[SolveRecord] = []
         h = self.formulation.horizon
         self._x0 = slice(h.x.start, h.x.start + h.model.nx)
         self._u0 = slice(h.u.start, h.u.start + h.model.nu)
@@ -134,8 +129,7 @@ class RecedingController:
         except MemoryError:
             raise  # the process is in trouble: the case ends as crashed
         except Exception as exc:  # a backend crash is one failed step, recorded as such
-            message = f"{type(exc).__name__}: {exc}"
-            result = SolveResult(Status.ERROR, None, None, 0, message=message)
+            result = SolveResult.crashed(exc)
         t2 = time.perf_counter_ns()
         result = self._well_formed(result)
         res = None if result.x is None else self.checker(result.x, result.y)
@@ -153,7 +147,7 @@ class RecedingController:
         # a guard process times the call itself; its round trip is the harness's own time
         call = t2 - t1 if result.call_ns is None else result.call_ns
         self.records.append(
-            _record(self._step, result, res, reason, self._streak, call, t3 - t0 - call)
+            SolveRecord.of(self._step, result, res, reason, self._streak, call, t3 - t0 - call)
         )
         self._step += 1
         return u
@@ -170,62 +164,18 @@ class RecedingController:
 
     def _well_formed(self, result: SolveResult) -> SolveResult:
         """The result, or an error result when its vectors have the wrong shape or type."""
-        x, y = result.x, result.y
-        if ((x is None or (type(x) is np.ndarray and x.shape == self._n_shape
-                           and x.dtype is _FLOAT64))
-                and (y is None or (type(y) is np.ndarray and y.shape == self._m_shape
-                                   and y.dtype is _FLOAT64))):
-            return result  # the per-step path, without a call per vector
-        for name, size in (("x", self._n), ("y", self._m)):
-            v = getattr(result, name)
-            if not _fits(v, size):
+        for name, v, shape in (("x", result.x, self._n_shape), ("y", result.y, self._m_shape)):
+            if v is not None and not _float_vector(v, shape):
                 got = getattr(v, "shape", type(v).__name__)
-                return SolveResult(Status.ERROR, None, None, result.iterations,
-                                   result.setup_ns, result.update_ns, result.solve_ns,
-                                   message=f"malformed {name}: {got}, expected ({size},) floats",
-                                   call_ns=result.call_ns)
+                message = f"malformed {name}: {got}, expected ({shape[0]},) floats"
+                return replace(result, status=Status.ERROR, x=None, y=None, solver_time_s=None,
+                               message=message)
         return result
 
 
 _FLOAT64 = np.dtype(np.float64)
 
 
-def _fits(v: object, size: int) -> bool:
-    """Whether ``v`` is None or a float64 vector of ``size`` entries."""
-    return v is None or (type(v) is np.ndarray and v.shape == (size,) and v.dtype == _FLOAT64)
-
-
-_EXPLAINED = (Status.ERROR, Status.TIME_LIMIT)
-"""Failed statuses whose reason carries the backend's message (what broke, which limit)."""
-
-
-def failure_reason(result: SolveResult, res: Residuals | None, tol: float) -> str:
-    """Why a solution cannot be applied, or "" when it can (the harness's one rule).
-
-    The status must be solved and the relative primal and dual residuals within ``tol``;
-    a solver that returns no duals is judged on its primal residual alone.
-    """
-    if result.status is not Status.SOLVED:
-        detail = f": {result.message}" if result.status in _EXPLAINED and result.message else ""
-        return f"status {result.status.value}{detail}"
-    if res is None:
-        return "no solution returned"
-    if res.primal_rel <= tol and (result.y is None or res.dual_rel <= tol):
-        return ""
-    return f"residuals outside {tol:g} (primal {res.primal_rel:.1e}, dual {res.dual_rel:.1e})"
-
-
-_NO_ACCURACY = (float("nan"),) * len(Residuals._fields)
-
-
-def _record(
-    step: int, r: SolveResult, res: Residuals | None, reason: str, streak: int, call_ns: int,
-    overhead_ns: int,
-) -> tuple:
-    """One row of :data:`SOLVE_FIELDS`, which ends with the fields of :class:`Residuals`."""
-    solver_time = _NO_ACCURACY[0] if r.solver_time_s is None else r.solver_time_s
-    # the member's own value attribute: ``.value`` is a property and hashing an Enum is a
-    # Python-level call, each a few hundred ns here
-    return (step, r.status._value_, not reason, reason, streak, r.iterations,
-            r.setup_ns, r.update_ns, r.solve_ns, call_ns, overhead_ns, solver_time,
-            ) + (_NO_ACCURACY if res is None else res)
+def _float_vector(v: object, shape: tuple[int]) -> bool:
+    """Whether ``v`` is a float64 NumPy vector of ``shape`` (a subclass does not count)."""
+    return type(v) is np.ndarray and v.shape == shape and v.dtype == _FLOAT64

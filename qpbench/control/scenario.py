@@ -15,6 +15,8 @@ from formulations.horizon import AffineModel, Boxes, Horizon, TrackSlack
 from formulations.lmpc import LMPCFormulation
 from formulations.mpc import MPCFormulation
 from qpbench.control.lqr import AffineGain, LQRController, affine_lqr
+from qpbench.control.mpc import MPCParameters
+from qpbench.control.safe_set import LMPCParameters, SafeSet
 from qpbench.errors import ConfigError
 from qpbench.world.drone import INPUT_BOUND, N_INPUTS, N_STATES, POSITION, STATE_BOUND, DroneModel
 from qpbench.world.sim import LapResult, fly_lap
@@ -104,3 +106,19 @@ class World:
     def lmpc(self, form: ConstraintForm) -> LMPCFormulation:
         """Eq. (2) with Q = R = 0 and Q_mu = 1e6 I."""
         return LMPCFormulation(self.horizon(form), self.K, Q_MU_LMPC * np.eye(N_STATES))
+
+    def mpc_parameters(self, formulation: MPCFormulation, form: ConstraintForm) -> MPCParameters:
+        """MPC's per-step values: its target ahead on the centreline and the form's tube."""
+        return MPCParameters(formulation, self.waypoints, margin=form.margin)
+
+    def lmpc_parameters(
+        self, formulation: LMPCFormulation, lap: LapResult, form: ConstraintForm
+    ) -> LMPCParameters:
+        """LMPC's per-step values for the lap after ``lap``, whose trajectory is the safe set.
+
+        The lap's states and inputs, its extension past the finish line included, with the
+        form's tube around them (the paper's recipe: one lap, ``K_SS`` points a step).
+        """
+        safe_set = SafeSet.from_lap(lap.log.x, lap.log.u, lap.steps, self.waypoints,
+                                    margin=form.margin)
+        return LMPCParameters(formulation, safe_set)

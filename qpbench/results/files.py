@@ -108,7 +108,8 @@ def metadata(command: list[str], solver_versions: dict[str, str]) -> dict[str, A
 class ResultsWriter:
     """Writes a run's files as its cases finish."""
 
-    def __init__(self, out: Path, meta: dict[str, Any], solve_fields: tuple[str, ...]) -> None:
+    def __init__(self, out: Path, meta: dict[str, Any], columns: tuple[str, ...]) -> None:
+        """A writer of ``out``'s files; ``columns`` is the header of ``solves.csv``."""
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -116,17 +117,16 @@ class ResultsWriter:
         self.out = out
         self.meta = meta
         self.cases: list[dict[str, Any]] = []
-        self.columns = ("case", "controller", "solver", "mode", "profile", "constraints",
-                        "lap", *solve_fields)
+        self.columns = columns
         self._csv = io.StringIO()
         csv.writer(self._csv).writerow(self.columns)
         self._traces: dict[str, np.ndarray] = {}
 
     @classmethod
-    def resume(cls, out: Path, solve_fields: tuple[str, ...]) -> ResultsWriter:
+    def resume(cls, out: Path, columns: tuple[str, ...]) -> ResultsWriter:
         """A writer that goes on with the run in ``out``, keeping every finished case."""
         doc = load_results(out)
-        writer = cls(out, doc["meta"], solve_fields)
+        writer = cls(out, doc["meta"], columns)
         try:
             with open(out / "solves.csv", newline="") as fh:
                 rows = list(csv.reader(fh))

@@ -31,20 +31,11 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from qpbench.control.scenario import World
-from qpbench.run.experiment import (
-    Case,
-    CaseOutcome,
-    CaseRun,
-    Lap,
-    RunOptions,
-    Watch,
-    collect,
-    fly_case,
-)
+from qpbench.measure.record import SolveRecord
+from qpbench.run.cases import DEFAULTS, Case, RunOptions
+from qpbench.run.flight import Watch, fly_case
+from qpbench.run.summary import CaseOutcome, CaseRun, Lap, collect
 from qpbench.world.sim import LapResult
-
-CASE_TIMEOUT_S = 3600.0
-"""Default wall-clock limit of one case."""
 
 
 def _context() -> Any:
@@ -61,7 +52,7 @@ def _worker(conn: Connection, world: World, case: Case, options: RunOptions,
     def on_lap(lap: Lap, number: int) -> None:
         conn.send(("lap", lap))
 
-    def on_rows(rows: list[tuple]) -> None:
+    def on_rows(rows: list[SolveRecord]) -> None:
         conn.send(("rows", rows))
 
     def on_step() -> None:
@@ -94,7 +85,7 @@ class CaseWorker:
         sender.close()
         self.deadline = time.monotonic() + self.timeout_s
         self.laps: list[Lap] = []
-        self.unfinished: list[tuple] = []
+        self.unfinished: list[SolveRecord] = []
         """Solve records of the lap in flight, as the worker sends them."""
 
     def pump(self, wait_s: float = 0.0) -> CaseRun | None:
@@ -157,7 +148,7 @@ class CaseWorker:
 
 
 def run_isolated(
-    world: World, case: Case, options: RunOptions, timeout_s: float = CASE_TIMEOUT_S,
+    world: World, case: Case, options: RunOptions, timeout_s: float = DEFAULTS.case_timeout_s,
     on_lap: Callable[[Case, LapResult, int], None] | None = None,
 ) -> CaseRun:
     """Run ``case`` in a worker process; it ends within ``timeout_s`` seconds, whatever happens."""
@@ -186,7 +177,7 @@ def run_parallel(
                 on_done(worker.case, run)
 
 
-def _died(worker: Any, laps: list[Lap], unfinished: list[tuple]) -> CaseOutcome:
+def _died(worker: Any, laps: list[Lap], unfinished: list[SolveRecord]) -> CaseOutcome:
     worker.join(timeout=10)
     code = worker.exitcode
     if code is not None and code < 0:

@@ -39,9 +39,10 @@ from typing import Any
 
 from qpbench.control.scenario import CONSTRAINTS, World
 from qpbench.errors import ConfigError, QPBenchError
-from qpbench.run.experiment import CONTROLLERS, Case, CaseRun, RunOptions, run_case, solve_summary
+from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case, RunOptions
+from qpbench.run.flight import run_case
+from qpbench.run.summary import SOLVES_COLUMNS, CaseRun, solve_summary
 from qpbench.solvers import MODES, PROFILES, resolve
-from qpbench.solvers.guard import SOLVE_LIMIT_S
 from qpbench.world.track import load_track
 
 if sys.version_info >= (3, 11):
@@ -51,8 +52,10 @@ else:  # pragma: no cover
 
 GRID_KEYS = {"solvers": str, "modes": str, "profiles": str, "constraints": str,
              "horizon": int, "safe_set_points": int, "tracks": str, "laps": int}
-DEFAULTS = {"modes": ["hot"], "profiles": ["default"], "constraints": ["safe"],
-            "horizon": [30], "safe_set_points": [60], "tracks": ["paper"], "laps": [30]}
+GRID_DEFAULTS = {"modes": list(DEFAULTS.modes), "profiles": list(DEFAULTS.profiles),
+                 "constraints": list(DEFAULTS.constraints), "horizon": [DEFAULTS.horizon],
+                 "safe_set_points": [DEFAULTS.safe_set_points], "tracks": [DEFAULTS.track],
+                 "laps": [DEFAULTS.laps]}
 SWEPT_NUMBERS = ("horizon", "safe_set_points", "laps")
 
 
@@ -110,7 +113,7 @@ def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
                           f"(known: {', '.join(GRID_KEYS)})")
     if "solvers" not in raw:
         raise ConfigError(f"{where}: the grid needs 'solvers'")
-    grid = {**DEFAULTS, **raw}
+    grid = {**GRID_DEFAULTS, **raw}
     for key, kind in GRID_KEYS.items():
         values = grid[key]
         if not isinstance(values, list) or not values or \
@@ -152,8 +155,8 @@ def _world(track: str, horizon: int, safe_set_points: int) -> World:
     return World(load_track(track), horizon, safe_set_points)
 
 
-def run_point(point: Point, settings: dict[str, dict[str, Any]],
-              timeout_s: float | None = None, solve_limit_s: float = SOLVE_LIMIT_S) -> CaseRun:
+def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: float | None = None,
+              solve_limit_s: float = DEFAULTS.solve_limit_s) -> CaseRun:
     """Fly one point (in a worker); its results entry carries the point's parameters.
 
     With ``timeout_s`` the point runs in its own child process under that wall-clock
@@ -179,8 +182,8 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]],
 
 
 def execute(points: list[Point], settings: dict[str, dict[str, Any]], jobs: int,
-            scheduler: str | None, on_done: Any, timeout_s: float = 3600.0,
-            solve_limit_s: float = SOLVE_LIMIT_S) -> None:
+            scheduler: str | None, on_done: Any, timeout_s: float = DEFAULTS.case_timeout_s,
+            solve_limit_s: float = DEFAULTS.solve_limit_s) -> None:
     """Run every point, handing each finished :class:`CaseRun` to ``on_done``."""
     if scheduler is not None:
         _on_dask(points, settings, scheduler, on_done)
@@ -224,13 +227,12 @@ def _result(future: Any, point: Point) -> CaseRun:
 
 def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: str | None,
                   settings: dict[str, dict[str, Any]], overwrite: bool,
-                  say: Callable[[str], None], timeout_s: float = 3600.0,
-                  solve_limit_s: float = SOLVE_LIMIT_S) -> int:
+                  say: Callable[[str], None], timeout_s: float = DEFAULTS.case_timeout_s,
+                  solve_limit_s: float = DEFAULTS.solve_limit_s) -> int:
     """``qpbench sweep FILE``: run the grid, writing the results as points finish.
 
     The report is the command line's to write, from the files (:mod:`qpbench.report`).
     """
-    from qpbench.control.receding import SOLVE_FIELDS
     from qpbench.results.files import ResultsWriter, metadata
     from qpbench.solvers import backend_class
 
@@ -244,7 +246,7 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
             "track": load_track(points[0].track).as_data(),
             "sweep": {"file": str(path), "points": len(points), "ran_on": where,
                       "parallel_load": scheduler is not None or jobs > 1}}
-    writer = ResultsWriter(out, meta, SOLVE_FIELDS)
+    writer = ResultsWriter(out, meta, SOLVES_COLUMNS)
 
     def done(point: Point, run: CaseRun) -> None:
         writer.add(run.entry, run.rows, run.traces)

@@ -89,6 +89,15 @@ class SolveResult:
     call_ns: int | None = None
     """The whole backend call, where it was timed apart from the caller (a guard process)."""
 
+    @classmethod
+    def crashed(cls, exc: Exception) -> SolveResult:
+        """A backend call that raised: one failed solve, its message naming the exception.
+
+        The one rule for a crash, wherever a backend is called (the controller, a guard
+        process, the replay): it costs that solve, never the run.
+        """
+        return cls(Status.ERROR, None, None, 0, message=f"{type(exc).__name__}: {exc}")
+
 
 @dataclass
 class Backend(ABC):

@@ -160,9 +160,8 @@ def _serve(backend: Backend, conn: Connection) -> None:
         except MemoryError as exc:
             conn.send(("memory", str(exc)))
             return
-        except Exception as exc:  # a backend crash is one failed step (the controller's rule)
-            result = SolveResult(Status.ERROR, None, None, 0,
-                                 message=f"{type(exc).__name__}: {exc}")
+        except Exception as exc:  # a backend crash is one failed step
+            result = SolveResult.crashed(exc)
         conn.send(("result", replace(result, call_ns=time.perf_counter_ns() - t0)))
         served += 1
         if served % COLLECT_EVERY == 0:

@@ -1,0 +1,65 @@
+"""The solve record: one row per closed-loop step, read and written by field name.
+
+The controller makes one per step (:meth:`SolveRecord.of`), the run layer summarises
+them and writes them to ``solves.csv`` (whose header is taken from these fields), and
+the report reads the file back by column name. The last seven fields are those of
+:class:`~qpbench.measure.residuals.Residuals`, in its order.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from qpbench.measure.residuals import Residuals
+from qpbench.solvers import SolveResult
+
+_NAN = float("nan")
+_NO_ACCURACY = (_NAN,) * len(Residuals._fields)
+
+
+class SolveRecord(NamedTuple):
+    """One step's solve: its outcome, its times (ns) and the harness's accuracy check."""
+
+    step: int
+    status: str
+    """The backend's status (:class:`~qpbench.solvers.Status` value), before the check."""
+    ok: bool
+    """Whether the harness accepted the answer (``reason`` is empty)."""
+    reason: str
+    """Why the answer was not applied (:mod:`qpbench.measure.acceptance`), or ""."""
+    streak: int
+    """Consecutive failed solves up to this one (0 when it succeeded)."""
+    iterations: int
+    setup_ns: int
+    update_ns: int
+    solve_ns: int
+    call_ns: int
+    """The whole backend call, as the controller (or a guard process) timed it."""
+    overhead_ns: int
+    """The step's harness time outside the backend call."""
+    solver_time_s: float
+    """The solver's own timer, or NaN where it reports none."""
+    objective: float
+    primal_residual: float
+    dual_residual: float
+    duality_gap: float
+    primal_residual_rel: float
+    dual_residual_rel: float
+    duality_gap_rel: float
+
+    @classmethod
+    def of(
+        cls, step: int, result: SolveResult, res: Residuals | None, reason: str, streak: int,
+        call_ns: int, overhead_ns: int,
+    ) -> SolveRecord:
+        """The record of one solve; NaN accuracy where the backend gave no solution."""
+        solver_time = _NAN if result.solver_time_s is None else result.solver_time_s
+        return cls._make((
+            step, result.status.value, not reason, reason, streak, result.iterations,
+            result.setup_ns, result.update_ns, result.solve_ns, call_ns, overhead_ns,
+            solver_time, *(_NO_ACCURACY if res is None else res),
+        ))
+
+
+SOLVE_FIELDS = SolveRecord._fields
+"""The record's columns, in order."""

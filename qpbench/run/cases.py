@@ -1,0 +1,122 @@
+"""Cases (controller x solver x mode x profile x constraints, on one track) and the defaults.
+
+The defaults here are the experiment's, as the paper ran it: the command line, sweeps and
+the library all take them from :data:`DEFAULTS`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from qpbench.control.scenario import HORIZON, SAFE_SET_POINTS
+from qpbench.errors import QPBenchError
+from qpbench.solvers import backend_class
+from qpbench.solvers.guard import SOLVE_LIMIT_S
+from qpbench.world.sim import LapLimits
+
+CONTROLLERS = ("lqr", "mpc", "lmpc")
+
+
+@dataclass(frozen=True)
+class Defaults:
+    """What a run does when it is not told otherwise."""
+
+    solvers: tuple[str, ...] = ("osqp",)
+    controllers: tuple[str, ...] = CONTROLLERS
+    track: str = "paper"
+    laps: int = 30
+    """LMPC laps, as in the paper."""
+    horizon: int = HORIZON
+    safe_set_points: int = SAFE_SET_POINTS
+    modes: tuple[str, ...] = ("hot",)
+    profiles: tuple[str, ...] = ("default",)
+    constraints: tuple[str, ...] = ("safe",)
+    case_timeout_s: float = 3600.0
+    """Wall-clock limit of one case in its worker process."""
+    solve_limit_s: float = SOLVE_LIMIT_S
+    """How long a worker waits for one solve before it counts as hung."""
+
+
+DEFAULTS = Defaults()
+
+
+@dataclass(frozen=True)
+class Case:
+    """One combination to run."""
+
+    controller: str
+    solver: str | None
+    mode: str | None
+    profile: str | None
+    track: str
+    constraints: str | None
+
+    @property
+    def id(self) -> str:
+        """A short unique name, used as a key in the tables."""
+        parts = [self.controller, self.solver, self.mode, self.profile, self.constraints]
+        return "/".join(p for p in parts if p)
+
+    @property
+    def columns(self) -> tuple[str | None, ...]:
+        """The case's own columns of each of its rows in ``solves.csv``."""
+        return (self.id, self.controller, self.solver, self.mode, self.profile,
+                self.constraints)
+
+
+CASE_COLUMNS = ("case", "controller", "solver", "mode", "profile", "constraints")
+"""The names of :attr:`Case.columns`, the first columns of ``solves.csv``."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Experiment-wide settings."""
+
+    laps: int = DEFAULTS.laps
+    settings: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Per-solver settings (``--set osqp.max_iter=20000``)."""
+    limits: LapLimits = LapLimits()
+    """When an unfinished lap is ended as failed."""
+    budget_ms: float | None = None
+    """A real-time budget per backend call; the results count the calls over it."""
+    record: bool = False
+    """Record the case's QP sequence (:class:`qpbench.measure.trace.TraceRecorder`)."""
+    solve_limit_s: float = DEFAULTS.solve_limit_s
+    """How long a worker waits for one solve before it counts as hung (:mod:`.isolation`)."""
+    guarded: bool = False
+    """Run each solve in a guard process that stops it after ``solve_limit_s``."""
+
+
+def plan_cases(
+    controllers: list[str], solvers: list[str], modes: list[str], profiles: list[str],
+    constraints: list[str], track: str,
+) -> list[Case]:
+    """Every case the options ask for; LQR once, the others per solver setting."""
+    cases = []
+    for controller in controllers:
+        if controller == "lqr":
+            cases.append(Case("lqr", None, None, None, track, None))
+            continue
+        for form in constraints:
+            for solver in solvers:
+                for mode in modes:
+                    cases.extend(
+                        Case(controller, solver, mode, profile, track, form)
+                        for profile in profiles
+                    )
+    return cases
+
+
+def case_settings(case: Case, options: RunOptions) -> dict[str, Any] | None:
+    """The solver settings a case ran with (pinned, profile, user), or None without a solver."""
+    if not case.solver:
+        return None
+    try:
+        cls = backend_class(case.solver)
+    except QPBenchError:
+        return None  # not installed or unknown: the case's status says so
+    settings = cls.effective_settings(case.profile or "default",
+                                      options.settings.get(case.solver, {}))
+    return json.loads(json.dumps(settings, default=str))  # plain JSON values, whatever was set

@@ -1,0 +1,156 @@
+"""What a flown case leaves: its results entry, its ``solves.csv`` rows and its lap traces.
+
+Every figure here is read from the solve records by field name
+(:class:`~qpbench.measure.record.SolveRecord`); ``solves.csv`` is the case's columns, the
+lap number and the record's fields, in that order (:data:`SOLVES_COLUMNS`).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from qpbench.measure.acceptance import failure_kind, outside_tolerance
+from qpbench.measure.record import SOLVE_FIELDS, SolveRecord
+from qpbench.measure.stats import GEOMEAN_SHIFT_MS, summary
+from qpbench.measure.trace import TraceRecorder
+from qpbench.run.cases import CASE_COLUMNS, Case, RunOptions, case_settings
+from qpbench.world.drone import DT, INPUT_BOUND, POSITION
+from qpbench.world.sim import LapResult
+
+SOLVES_COLUMNS = (*CASE_COLUMNS, "lap", *SOLVE_FIELDS)
+"""The header of ``solves.csv``."""
+
+Lap = tuple[LapResult, list[SolveRecord]]
+"""One lap's result and its solve records."""
+
+
+@dataclass
+class CaseRun:
+    """What a finished case leaves: its results entry, solve rows and lap traces."""
+
+    entry: dict[str, Any]
+    rows: list[tuple]
+    """Rows of :data:`SOLVES_COLUMNS`."""
+    traces: dict[str, np.ndarray]
+    recorder: TraceRecorder | None = None
+    """The QP sequence, when the options asked to record it."""
+
+
+def case_run(
+    case: Case, laps: list[Lap], status: str, error: str | None,
+    budget_ms: float | None = None, unfinished: Sequence[SolveRecord] = (),
+) -> CaseRun:
+    """The results entry, rows and traces of a case's laps (and of the lap in flight)."""
+    rows: list[tuple] = []
+    traces: dict[str, np.ndarray] = {}
+    records: list[SolveRecord] = []
+    for number, (lap, lap_records) in enumerate(laps, start=1):
+        rows.extend((*case.columns, number, *r) for r in lap_records)
+        records.extend(lap_records)
+        traces.update(lap_traces(f"{case.id}/lap{number}", lap))
+    # the lap in flight when the case ended: its solves count too
+    rows.extend((*case.columns, len(laps) + 1, *r) for r in unfinished)
+    records.extend(unfinished)
+    entry = {**asdict(case), "id": case.id, "status": status, "error": error,
+             "laps": [lap_entry(n, lap, recs) for n, (lap, recs) in enumerate(laps, start=1)],
+             "unfinished_lap_solves": len(unfinished),
+             "solves": solve_summary(records, budget_ms)}
+    return CaseRun(entry, rows, traces)
+
+
+def lap_traces(prefix: str, lap: LapResult) -> dict[str, np.ndarray]:
+    """A lap's track coordinates, speed and positions, for ``laps.npz``."""
+    n = lap.steps + 1
+    traces = {f"{prefix}/{name}": getattr(lap.log, name)[:n] for name in ("s", "e_l", "e_n")}
+    traces[f"{prefix}/speed"] = lap.log.speed[: lap.steps]
+    traces[f"{prefix}/position"] = lap.log.x[:n][:, POSITION]
+    return traces
+
+
+def lap_entry(number: int, lap: LapResult, records: Sequence[SolveRecord]) -> dict[str, Any]:
+    """A lap's results entry; its solve counts cover the steps before the finish line."""
+    in_lap = [r for r in records if r.step < lap.steps]
+    failed = [r for r in in_lap if not r.ok]
+    u = lap.log.u[: lap.steps]
+    over_u = np.maximum(np.abs(u) - INPUT_BOUND, 0.0).max(initial=0.0)
+    return {
+        "lap": number,
+        "completed": lap.completed,
+        "lap_time_s": round(lap.lap_time_s, 10),
+        "steps": lap.steps,
+        "max_track_violation_m": lap.max_excursion_m,
+        "max_lateral_violation_m": lap.max_lateral_m,
+        "max_vertical_violation_m": lap.max_vertical_m,
+        "time_outside_s": lap.time_outside_s,
+        "steps_outside": lap.steps_outside,
+        "max_input_violation": float(over_u),
+        "solves": len(in_lap),
+        "solver_failures": len(failed),
+        "solves_outside_tolerance": sum(1 for r in failed if outside_tolerance(r.reason)),
+        "failures_by_reason": dict(Counter(failure_kind(r.reason) for r in failed)),
+        "max_failure_streak": max((r.streak for r in in_lap), default=0),
+        "reason": lap.reason,
+    }
+
+
+def solve_summary(
+    records: Sequence[SolveRecord], budget_ms: float | None = None
+) -> dict[str, Any]:
+    """The statistics of a case's solve records (results' ``solves``)."""
+    def values(name: str, scale: float = 1.0) -> np.ndarray:
+        return np.array([getattr(r, name) for r in records], dtype=float) * scale
+
+    call_ms = values("call_ns", 1e-6)
+    iterations = values("iterations")
+    iterations[iterations < 0] = np.nan  # the solver did not say
+    found = np.isfinite(values("primal_residual"))
+    ok = sum(1 for r in records if r.ok)
+    shift = GEOMEAN_SHIFT_MS
+    return {
+        "count": len(records),
+        "failed": len(records) - ok,
+        "success_rate": ok / len(records) if records else None,
+        "no_duals": int(np.sum(found & ~np.isfinite(values("dual_residual")))),
+        "deadline_ms": DT * 1e3,
+        "deadline_misses": int(np.sum(call_ms > DT * 1e3)),
+        "budget_ms": budget_ms,
+        "budget_misses": None if budget_ms is None else int(np.sum(call_ms > budget_ms)),
+        "solve_ms": summary(values("solve_ns", 1e-6), shift),
+        "call_ms": summary(call_ms, shift),
+        "setup_ms": summary(values("setup_ns", 1e-6)),
+        "update_ms": summary(values("update_ns", 1e-6)),
+        "overhead_ms": summary(values("overhead_ns", 1e-6)),
+        "iterations": summary(iterations),
+        "primal_residual": summary(values("primal_residual")),
+        "dual_residual": summary(values("dual_residual")),
+        "duality_gap": summary(values("duality_gap")),
+    }
+
+
+@dataclass
+class CaseOutcome:
+    """How a case ended, before its results are collected."""
+
+    laps: list[Lap]
+    status: str
+    error: str | None
+    recorder: TraceRecorder | None = None
+    unfinished: list[SolveRecord] = field(default_factory=list)
+    """Solve records of the lap the case was flying when it ended (a crash, a timeout)."""
+    guarded: str | None = None
+    """Why the case was flown again with its solves in a guard process, if it was."""
+
+
+def collect(case: Case, outcome: CaseOutcome, options: RunOptions) -> CaseRun:
+    """The results entry, solve rows and lap traces of a case's outcome."""
+    run = case_run(case, outcome.laps, outcome.status, outcome.error, options.budget_ms,
+                   outcome.unfinished)
+    run.entry["settings"] = case_settings(case, options)
+    run.entry["guarded"] = outcome.guarded
+    run.recorder = outcome.recorder
+    return run
