@@ -27,7 +27,7 @@ from qpbench.errors import QPBenchError
 from qpbench.measure.stats import collector_paused
 from qpbench.solvers import backend_class, make_backend
 from qpbench.world.sim import fly_lap
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 
 class StepTimer:

@@ -27,7 +27,7 @@ from qpbench.control.lqr import LQRController, affine_lqr
 from qpbench.results.files import cpu_model
 from qpbench.world.drone import POSITION, DroneModel
 from qpbench.world.sim import fly_lap
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 from qpbench.world.waypoints import Waypoints
 
 HORIZON = 30

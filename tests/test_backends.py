@@ -12,7 +12,7 @@ from qpbench.measure.residuals import ResidualChecker
 from qpbench.solvers import Status, available, backend_class, known, make_backend, resolve
 from qpbench.solvers.profiles import TOLERANCE_SETTINGS
 from qpbench.world.drone import INPUT_BOUND, POSITION
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 
 @dataclass(frozen=True)

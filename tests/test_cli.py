@@ -148,7 +148,7 @@ def test_laps_are_flown_with_the_garbage_collector_paused(gc_during_solves):
 
     import qpbench.run.experiment as experiment
     from qpbench.control.scenario import World
-    from qpbench.world.track import load_track
+    from qpbench.world.track_file import load_track
 
     seen = gc_during_solves(experiment)
     case = experiment.Case("mpc", "piqp", "hot", "default", "loop", "safe")

@@ -11,7 +11,7 @@ from qpbench.control.safe_set import LMPCParameters, SafeSet
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.solvers import Status, backend_class, make_backend
 from qpbench.solvers.guard import GuardedBackend
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 PIQP = backend_class("piqp")
 LIMIT_S = 5.0

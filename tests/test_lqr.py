@@ -13,7 +13,7 @@ from qpbench.control.lqr import (
 )
 from qpbench.errors import QPBenchError
 from qpbench.world.drone import N_STATES, POSITION, DroneModel, S, U
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 from qpbench.world.waypoints import Waypoints
 
 Q, R = np.eye(10), np.eye(3)

@@ -8,7 +8,7 @@ from formulations.qp import QPUpdate
 from formulations.split import Split, to_qpsolvers
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.measure.residuals import ResidualChecker
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import pytest
 from qpbench.control.lqr import LQRController, affine_lqr
 from qpbench.world.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel, S, U
 from qpbench.world.sim import LapLimits, LapResult, fly_lap
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 from qpbench.world.waypoints import Waypoints
 
 PAPER_LQR_LAP_S = 130.35

@@ -16,7 +16,7 @@ from qpbench.measure.replay import Reference, performance_profile, reference, re
 from qpbench.measure.residuals import ResidualChecker
 from qpbench.measure.trace import TraceRecorder, export_qp, load_qp, load_trace
 from qpbench.solvers import make_backend
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 STEPS = 25
 

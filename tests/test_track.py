@@ -4,7 +4,8 @@ import pytest
 
 from qpbench.errors import QPBenchError, TrackError
 from qpbench.world.geometry import closure_gap
-from qpbench.world.track import Segment, Track, bundled_tracks, load_track, parse_track
+from qpbench.world.track import Segment, Track
+from qpbench.world.track_file import bundled_tracks, load_track, parse_track
 
 HEADER = 'name = "t"\nwidth = 15.0\nheight = 15.0\n'
 GOOD_SEGMENT = "[[segments]]\nradius = 10.0\nangle = 180.0\n"

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qpbench.world.geometry import frames
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 from qpbench.world.waypoints import WAYPOINTS, Waypoints
 
 TOL = 1e-9

@@ -12,7 +12,7 @@ from qpbench.report.compare import compare, github_benchmark
 from qpbench.report.markdown import write_report
 from qpbench.results.files import load_results
 from qpbench.solvers import available, backend_class, known
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 
 def list_backends(args: argparse.Namespace) -> int:

@@ -21,7 +21,8 @@ from qpbench.run.experiment import CONTROLLERS, Case, RunOptions, plan_cases, ru
 from qpbench.run.isolation import run_isolated, run_parallel
 from qpbench.solvers import MODES, PROFILES, backend_class
 from qpbench.world.sim import LapLimits
-from qpbench.world.track import Track, load_track
+from qpbench.world.track import Track
+from qpbench.world.track_file import load_track
 
 
 @dataclass(frozen=True)

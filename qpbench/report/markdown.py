@@ -19,7 +19,8 @@ from qpbench.errors import QPBenchError
 from qpbench.report import figures
 from qpbench.report.choice import call_ms, recommend, success_rate
 from qpbench.results.files import atomic_write, load_results
-from qpbench.world.track import Track, load_track, parse_track
+from qpbench.world.track import Track
+from qpbench.world.track_file import load_track, parse_track
 
 
 def write_report(out: Path) -> Path:

@@ -42,7 +42,7 @@ from qpbench.errors import ConfigError, QPBenchError
 from qpbench.run.experiment import CONTROLLERS, Case, CaseRun, RunOptions, run_case, solve_summary
 from qpbench.solvers import MODES, PROFILES, resolve
 from qpbench.solvers.guard import SOLVE_LIMIT_S
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -1,4 +1,8 @@
-r"""Track geometry: centreline (Algorithm 1), frames, waypoints, projection, tube.
+r"""Track geometry: the centreline (Algorithm 1), its frames and its closure gap.
+
+It reads the track data of :mod:`qpbench.world.track`; the track files, which check the
+closure, are in :mod:`qpbench.world.track_file`, and the waypoint table, the projection
+and the tube in :mod:`qpbench.world.waypoints`.
 
 The frame of the track at heading :math:`\theta` and climb :math:`\phi` is
 

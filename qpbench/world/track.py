@@ -1,34 +1,17 @@
-"""Track definitions: segments, TOML files, validation (paper II-B, Appendix B).
+"""Track data: the segments of a centreline and the tube around it (paper II-B).
 
-A track is a width, a height and a sequence of segments. A segment is a straight
-(``length``) or an arc (``radius``, nonzero, positive to the left or up, with ``length``
-or ``angle`` in degrees), with ``vertical = true`` for arcs that curve up or down. The
-geometry (centreline, frames, waypoints, projection) lives in :mod:`qpbench.world.geometry`.
+A track is a name, the tube's full width and height, and a sequence of segments; a
+segment is a straight or a circular arc, horizontal or vertical, of a given path length.
+This module holds the data only: the TOML files and their validation are in
+:mod:`qpbench.world.track_file`, the geometry (centreline, frames, closure) in
+:mod:`qpbench.world.geometry`.
 """
 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
-from importlib import resources
-from pathlib import Path
 from typing import Any
-
-from qpbench.errors import TrackError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
-CLOSURE_TOL_M = 1e-3
-"""Largest gap between the centreline's end and start, in metres."""
-CLOSURE_TOL_DEG = 0.01
-"""Largest heading difference between the centreline's end and start, in degrees."""
-
-_TRACK_KEYS = {"name", "width", "height", "segments"}
-_SEGMENT_KEYS = {"length", "radius", "angle", "vertical"}
 
 
 @dataclass(frozen=True)
@@ -103,7 +86,10 @@ class Track:
         return math.fsum(seg.length for seg in self.segments)
 
     def as_data(self) -> dict[str, Any]:
-        """The track as the data :func:`parse_track` reads (for results files)."""
+        """The track as the data :func:`~qpbench.world.track_file.parse_track` reads.
+
+        Results files keep it in this form.
+        """
         segments = []
         for seg in self.segments:
             raw: dict[str, Any] = {"length": seg.length}
@@ -114,135 +100,3 @@ class Track:
             segments.append(raw)
         return {"name": self.name, "width": self.width, "height": self.height,
                 "segments": segments}
-
-
-def bundled_tracks() -> list[str]:
-    """Names of the tracks shipped with qpbench."""
-    folder = resources.files("qpbench.world.tracks")
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
-
-
-def load_track(name_or_path: str | Path) -> Track:
-    """Load a bundled track by name, or a TOML track file by path, and validate it.
-
-    Raises
-    ------
-    TrackError
-        With a one-line message naming the file, the segment and the rule broken.
-
-    """
-    text, label = _read_track_text(str(name_or_path))
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise TrackError(f"track {label}: not valid TOML: {exc}") from exc
-    return parse_track(data, label)
-
-
-def _read_track_text(name_or_path: str) -> tuple[str, str]:
-    if name_or_path in bundled_tracks():
-        ref = resources.files("qpbench.world.tracks") / f"{name_or_path}.toml"
-        return ref.read_text(encoding="utf-8"), f"'{name_or_path}'"
-    path = Path(name_or_path)
-    if not path.is_file():
-        known = ", ".join(bundled_tracks())
-        raise TrackError(
-            f"track '{name_or_path}': no such file and no bundled track of that name "
-            f"(bundled: {known})"
-        )
-    try:
-        return path.read_text(encoding="utf-8"), f"'{path}'"
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TrackError(f"track '{path}': cannot read: {exc}") from exc
-
-
-def parse_track(data: dict[str, Any], label: str = "<data>") -> Track:
-    """Build and validate a :class:`Track` from parsed TOML data."""
-    unknown = set(data) - _TRACK_KEYS
-    if unknown:
-        raise TrackError(f"track {label}: unknown key(s) {sorted(unknown)}")
-    name = data.get("name", Path(label.strip("'")).stem)
-    if not isinstance(name, str):
-        raise TrackError(f"track {label}: 'name' must be a string")
-    width = _number(data, "width", f"track {label}")
-    height = _number(data, "height", f"track {label}")
-    raw_segments = data.get("segments")
-    if not isinstance(raw_segments, list) or not raw_segments:
-        raise TrackError(f"track {label}: 'segments' must be a non-empty array of tables")
-    if width <= 0 or height <= 0:
-        raise TrackError(f"track {label}: width and height must be positive")
-    segments = tuple(
-        _parse_segment(raw, f"track {label}: segment {i}", width / 2, height / 2)
-        for i, raw in enumerate(raw_segments, start=1)
-    )
-    track = Track(name, width, height, segments)
-    _check_closure(track, f"track {label}")
-    return track
-
-
-def _number(table: dict[str, Any], key: str, where: str) -> float:
-    if key not in table:
-        raise TrackError(f"{where}: missing '{key}'")
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise TrackError(f"{where}: '{key}' must be a number, got {type(value).__name__}")
-    if not math.isfinite(value):
-        raise TrackError(f"{where}: '{key}' must be finite, got {value}")
-    return float(value)
-
-
-def _parse_segment(raw: Any, where: str, half_width: float, half_height: float) -> Segment:
-    if not isinstance(raw, dict):
-        raise TrackError(f"{where}: must be a table")
-    unknown = set(raw) - _SEGMENT_KEYS
-    if unknown:
-        raise TrackError(f"{where}: unknown key(s) {sorted(unknown)}")
-    vertical = raw.get("vertical", False)
-    if not isinstance(vertical, bool):
-        raise TrackError(f"{where}: 'vertical' must be true or false")
-    radius = _number(raw, "radius", where) if "radius" in raw else 0.0
-    if radius == 0:
-        return _parse_straight(raw, where, vertical)
-    if ("length" in raw) == ("angle" in raw):
-        raise TrackError(f"{where}: an arc needs exactly one of 'length' or 'angle'")
-    if "angle" in raw:
-        angle = _number(raw, "angle", where)
-        if angle <= 0:
-            raise TrackError(f"{where}: 'angle' must be positive (degrees), got {angle}")
-        length = math.radians(angle) * abs(radius)
-    else:
-        length = _positive_length(raw, where)
-    half, what = (half_height, "half-height") if vertical else (half_width, "half-width")
-    if abs(radius) <= half:
-        raise TrackError(
-            f"{where}: radius {abs(radius):g} m must exceed the {what} {half:g} m "
-            "(the track map loses injectivity)"
-        )
-    return Segment(length, radius, vertical)
-
-
-def _parse_straight(raw: dict[str, Any], where: str, vertical: bool) -> Segment:
-    if "angle" in raw:
-        raise TrackError(f"{where}: 'angle' needs a nonzero 'radius'")
-    if vertical:
-        raise TrackError(f"{where}: 'vertical' applies to arcs only (no radius given)")
-    return Segment(_positive_length(raw, where))
-
-
-def _positive_length(raw: dict[str, Any], where: str) -> float:
-    length = _number(raw, "length", where)
-    if length <= 0:
-        raise TrackError(f"{where}: 'length' must be positive, got {length:g}")
-    return length
-
-
-def _check_closure(track: Track, where: str) -> None:
-    from qpbench.world.geometry import closure_gap
-
-    gap_m, gap_deg = closure_gap(track)
-    if gap_m > CLOSURE_TOL_M or gap_deg > CLOSURE_TOL_DEG:
-        raise TrackError(
-            f"{where}: does not close on itself: the end is {gap_m:.4g} m from the start "
-            f"and its heading is off by {gap_deg:.4g} deg "
-            f"(allowed {CLOSURE_TOL_M:g} m, {CLOSURE_TOL_DEG:g} deg)"
-        )
