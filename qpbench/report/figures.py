@@ -1,34 +1,41 @@
-"""The report's figures (PNG, matplotlib's Agg backend: no display needed).
+"""The report's figures (PNG, drawn on matplotlib's Agg canvas: no display needed).
 
 The paper's four figures are regenerated from a run: the track in 3D (Fig. 1), the LMPC
 learning curves (Fig. 2), the lateral and vertical deviations against path length (Fig. 3)
 and the speed against path length (Fig. 4); then the solve-time distributions and, when
 the run replayed a QP sequence, the performance profile.
+
+Each figure is a :class:`matplotlib.figure.Figure` on its own Agg canvas, made without
+pyplot: drawing one neither needs nor changes matplotlib's global backend, and nothing
+is kept in pyplot's registry of open figures.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from qpbench.world.geometry import Centreline  # noqa: E402
-from qpbench.world.track import Track  # noqa: E402
+from qpbench.world.geometry import Centreline
+from qpbench.world.track import Track
 
 PAPER_LMPC_S = 59.05
 """The paper's LMPC lap time after 30 laps (OSQP)."""
 _COLOURS = {"lqr": "tab:blue", "mpc": "tab:orange", "lmpc": "tab:green"}
 
 
-def _save(fig: Any, path: Path) -> Path:
+def _figure(width: float, height: float) -> Figure:
+    """A figure of ``width`` x ``height`` inches on an Agg canvas of its own."""
+    fig = Figure(figsize=(width, height))
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig: Figure, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -37,7 +44,7 @@ def track_3d(track: Track, laps: dict[str, np.ndarray], path: Path) -> Path:
     centre = Centreline(track)
     s = np.linspace(0.0, centre.length, 2000)
     p = centre.evaluate(s)[0]
-    fig = plt.figure(figsize=(7.5, 5.5))
+    fig = _figure(7.5, 5.5)
     ax = fig.add_subplot(projection="3d")
     ax.plot(p[:, 0], p[:, 1], p[:, 2], color="0.3", lw=1.0, ls="--", label="centreline")
     for label, pos in laps.items():
@@ -55,7 +62,8 @@ def track_3d(track: Track, laps: dict[str, np.ndarray], path: Path) -> Path:
 
 def learning_curves(curves: dict[str, list[float]], first: float | None, path: Path) -> Path:
     """Fig. 2: LMPC lap time against lap number, one line per case, from the LQR lap."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig = _figure(7.5, 4.2)
+    ax = fig.subplots()
     for label, times in curves.items():
         laps = np.arange(1, len(times) + 1)
         if first is not None:
@@ -78,7 +86,8 @@ def unwrapped(s: np.ndarray, length: float) -> np.ndarray:
 def deviations(laps: dict[str, dict[str, np.ndarray]], bounds: tuple[float, float],
                length: float, path: Path) -> Path:
     """Fig. 3: lateral and vertical deviation against path length, with the tube."""
-    fig, axes = plt.subplots(2, 1, figsize=(7.5, 5.5), sharex=True)
+    fig = _figure(7.5, 5.5)
+    axes = fig.subplots(2, 1, sharex=True)
     for ax, key, bound, name in zip(axes, ("e_l", "e_n"), bounds, ("lateral", "vertical")):
         for label, lap in laps.items():
             ax.plot(unwrapped(lap["s"], length), lap[key], lw=1.0, label=label,
@@ -95,7 +104,8 @@ def deviations(laps: dict[str, dict[str, np.ndarray]], bounds: tuple[float, floa
 
 def speeds(laps: dict[str, dict[str, np.ndarray]], length: float, path: Path) -> Path:
     """Fig. 4: speed against path length."""
-    fig, ax = plt.subplots(figsize=(7.5, 3.8))
+    fig = _figure(7.5, 3.8)
+    ax = fig.subplots()
     for label, lap in laps.items():
         ax.plot(unwrapped(lap["s"], length)[1:], lap["speed"], lw=1.0, label=label,
                 color=_COLOURS.get(label.split()[0]))
@@ -109,7 +119,8 @@ def speeds(laps: dict[str, dict[str, np.ndarray]], length: float, path: Path) ->
 
 def solve_times(times: dict[str, np.ndarray], path: Path) -> Path:
     """Empirical distribution of each case's solve times (log scale)."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig = _figure(7.5, 4.2)
+    ax = fig.subplots()
     for label, t in times.items():
         t = np.sort(t[np.isfinite(t) & (t > 0)])
         if t.size:
@@ -126,7 +137,8 @@ def solve_times(times: dict[str, np.ndarray], path: Path) -> Path:
 
 def performance_profile(tau: list[float], shares: dict[str, list[float]], path: Path) -> Path:
     """Dolan-More performance profiles of the replayed sequence."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    fig = _figure(7.5, 4.2)
+    ax = fig.subplots()
     for label, share in shares.items():
         ax.step(tau, share, where="post", lw=1.2, label=label)
     ax.set_xscale("log")
@@ -145,7 +157,8 @@ def sweep_plot(param: str, series: dict[str, list[tuple[float, float, float]]],
 
     ``series`` maps a label to ``(value, median call ms, last lap s)`` points.
     """
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    fig = _figure(7.5, 6.0)
+    top, bottom = fig.subplots(2, 1, sharex=True)
     for label, points in series.items():
         points = sorted(points)
         x = [p[0] for p in points]
