@@ -1,0 +1,210 @@
+"""The argument parser of ``qpbench``: one small function per subcommand.
+
+Options that several subcommands share (``--set``, ``--out``, ``--modes``/``--profiles``,
+``--case-timeout``/``--solve-timeout``) are added by one helper each, so that they read
+and parse the same wherever they appear. Values are checked further in
+:mod:`qpbench.cli.options`; dispatch is in :mod:`qpbench.cli.main`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import NoReturn, TypeAlias
+
+from qpbench import __version__
+from qpbench.cli import options as opt
+from qpbench.control.scenario import HORIZON, SAFE_SET_POINTS
+from qpbench.run.experiment import CONTROLLERS, LAPS
+from qpbench.run.isolation import CASE_TIMEOUT_S
+from qpbench.solvers import MODES, PROFILES
+from qpbench.solvers.guard import SOLVE_LIMIT_S
+from qpbench.world.sim import LapLimits
+
+DESCRIPTION = "The ``qpbench`` command: thin argparse subcommands over the library."
+"""The first line of ``qpbench --help``."""
+SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track", "sweep")
+"""The subcommands; any other first argument is an option of ``run``, the default."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``qpbench: error: MESSAGE`` and exit with 2 (no usage block)."""
+        self.exit(2, f"qpbench: error: {message} (see 'qpbench {self._sub()} --help')\n")
+
+    def _sub(self) -> str:
+        return self.prog.split(maxsplit=1)[1] if " " in self.prog else ""
+
+
+_Subparsers: TypeAlias = "argparse._SubParsersAction[_Parser]"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = _Parser(prog="qpbench", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"qpbench {__version__}")
+    sub = parser.add_subparsers(dest="command")
+    for add in (_add_run, _add_list, _add_replay, _add_report, _add_sweep, _add_track,
+                _add_compare, _add_export):
+        add(sub)
+    return parser
+
+
+def _add_settings(parser: argparse.ArgumentParser) -> None:
+    """``--set SOLVER.KEY=VALUE``, repeatable."""
+    parser.add_argument("--set", action="append", default=[], metavar="SOLVER.KEY=VALUE",
+                        help="a solver setting, repeatable")
+
+
+def _add_out_dir(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--out DIR``, the output directory, ``./DEFAULT`` unless given."""
+    parser.add_argument("--out", type=Path, default=Path(default),
+                        help=f"output directory (default ./{default})")
+
+
+def _add_modes_profiles(parser: argparse.ArgumentParser) -> None:
+    """``--modes`` and ``--profiles``, comma-separated."""
+    parser.add_argument("--modes", default="hot", help=f"of {', '.join(MODES)} (default hot)")
+    parser.add_argument("--profiles", default="default", help=f"of {', '.join(PROFILES)}")
+
+
+def _add_timeouts(parser: argparse.ArgumentParser, case_help: str, solve_help: str) -> None:
+    """``--case-timeout S`` and ``--solve-timeout S``; each help gets its default appended."""
+    parser.add_argument("--case-timeout", type=opt.positive_float, default=CASE_TIMEOUT_S,
+                        metavar="S", help=f"{case_help} (default {CASE_TIMEOUT_S:g})")
+    parser.add_argument("--solve-timeout", type=opt.positive_float, default=SOLVE_LIMIT_S,
+                        metavar="S", help=f"{solve_help} (default {SOLVE_LIMIT_S:g})")
+
+
+def _add_run(sub: _Subparsers) -> None:
+    """``qpbench run``: the paper's experiment."""
+    run = sub.add_parser("run", help="run the paper's experiment (the default subcommand)")
+    _add_run_cases(run)
+    _add_run_limits(run)
+    _add_settings(run)
+    _add_out_dir(run, "qpbench-results")
+    run.add_argument("--record", type=Path, default=None, metavar="TRACE",
+                     help="record the QP sequence of the run's one MPC or LMPC case")
+    run.add_argument("--no-replay", dest="replay", action="store_false",
+                     help="skip replaying the MPC lap's QPs across the run's backends")
+    _add_timeouts(run, "wall-clock limit of one case, in its worker process",
+                  "a step longer than S seconds counts as hung: its case is flown again "
+                  "with each solve in a guard process that stops it after S")
+    _add_run_execution(run)
+
+
+def _add_run_cases(run: argparse.ArgumentParser) -> None:
+    """What ``run`` flies: solvers, controllers, track, laps, horizon, modes, constraints."""
+    run.add_argument("--solvers", default="osqp",
+                     help="comma-separated backends, 'qpsolvers:NAME' for the generic path, "
+                          "'all' for every installed one (default osqp)")
+    run.add_argument("--controllers", default=",".join(CONTROLLERS),
+                     help="lqr, mpc, lmpc (default all three)")
+    run.add_argument("--track", default="paper", help="a bundled track name or a TOML file")
+    run.add_argument("--laps", type=opt.positive_int, default=LAPS, help="LMPC laps (default 30)")
+    run.add_argument("--horizon", type=opt.positive_int, default=HORIZON, metavar="N",
+                     help=f"MPC and LMPC horizon (default {HORIZON})")
+    run.add_argument("--safe-set-points", type=opt.positive_int, default=SAFE_SET_POINTS,
+                     metavar="K", help=f"LMPC's K_SS (default {SAFE_SET_POINTS})")
+    _add_modes_profiles(run)
+    run.add_argument("--constraints", default="safe",
+                     help="track constraint form(s): paper, safe (default safe)")
+
+
+def _add_run_limits(run: argparse.ArgumentParser) -> None:
+    """How far a lap may stray and how long a solve may take before it counts."""
+    excursion = LapLimits().max_excursion_m
+    run.add_argument("--max-excursion", type=opt.positive_float, default=excursion,
+                     metavar="M", help="a lap fails when the drone is M metres outside the "
+                                       f"tube (default {excursion})")
+    run.add_argument("--budget-ms", type=opt.positive_float, default=None, metavar="MS",
+                     help="a real-time budget per solve; results count the solves over it "
+                          "(the 50 ms sampling period is always counted)")
+
+
+def _add_run_execution(run: argparse.ArgumentParser) -> None:
+    """Where and how ``run`` flies its cases: workers, resume, output."""
+    run.add_argument("--jobs", type=opt.positive_int, default=1,
+                     help="cases run side by side in worker processes (default 1: timings "
+                          "from a loaded machine are marked as such)")
+    run.add_argument("--in-process", action="store_true",
+                     help="run the cases in this process (no isolation, no time limit)")
+    run.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                     help="finish the interrupted run in DIR, keeping its finished cases")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the results already in --out")
+    run.add_argument("-q", "--quiet", action="store_true", help="only the final summary")
+
+
+def _add_list(sub: _Subparsers) -> None:
+    """``qpbench list``."""
+    sub.add_parser("list", help="backends known, installed, versions and capabilities")
+
+
+def _add_replay(sub: _Subparsers) -> None:
+    """``qpbench replay TRACE``."""
+    rep = sub.add_parser("replay", help="solve a recorded QP sequence with each backend")
+    rep.add_argument("trace", type=Path, help="a trace written by 'qpbench run --record'")
+    rep.add_argument("--solvers", default="osqp", help="comma-separated backends")
+    _add_modes_profiles(rep)
+    rep.add_argument("--repeats", type=opt.positive_int, default=2,
+                     help="times the sequence is solved (default 2)")
+    _add_settings(rep)
+    _add_out_dir(rep, "qpbench-replay")
+
+
+def _add_report(sub: _Subparsers) -> None:
+    """``qpbench report DIR``."""
+    rpt = sub.add_parser("report", help="render report.md and its figures from a run's files")
+    rpt.add_argument("dir", type=Path, help="the run's output directory")
+
+
+def _add_sweep(sub: _Subparsers) -> None:
+    """``qpbench sweep FILE``."""
+    swp = sub.add_parser("sweep", help="run a grid of parameters from a TOML sweep file")
+    swp.add_argument("file", type=Path, help="the sweep file")
+    swp.add_argument("--jobs", type=opt.positive_int, default=2,
+                     help="local worker processes (default 2)")
+    swp.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="a Dask distributed scheduler, tcp://HOST:PORT, instead of local jobs")
+    _add_settings(swp)
+    _add_out_dir(swp, "qpbench-sweep")
+    swp.add_argument("--overwrite", action="store_true", help="replace results in --out")
+    _add_timeouts(swp, "wall-clock limit of one point on the local pool",
+                  "on the local pool, a step longer than S seconds gets its point flown "
+                  "again with guarded solves")
+
+
+def _add_track(sub: _Subparsers) -> None:
+    """``qpbench track FILE``."""
+    trk = sub.add_parser("track", help="validate a track file and draw it (PNG)")
+    trk.add_argument("file", help="a TOML track file or a bundled track name")
+    trk.add_argument("--out", type=Path, default=None,
+                     help="the PNG to write (default: the track's name, .png)")
+
+
+def _add_compare(sub: _Subparsers) -> None:
+    """``qpbench compare BASE NEW``."""
+    cmp = sub.add_parser("compare", help="per-case ratios of two runs; exit 1 on a regression")
+    cmp.add_argument("base", type=Path, help="the baseline run (directory or results.json)")
+    cmp.add_argument("new", type=Path, help="the run to check")
+    cmp.add_argument("--max-slowdown", type=opt.positive_float, default=1.25,
+                     help="largest ratio of median call times (default 1.25)")
+    cmp.add_argument("--no-timing", dest="timing", action="store_false",
+                     help="check only the deterministic figures (runs on other machines)")
+    cmp.add_argument("--lap-tol", type=float, default=0.0, metavar="S",
+                     help="lap times may differ by this many seconds (default 0)")
+    cmp.add_argument("--iter-tol", type=float, default=0.0, metavar="R",
+                     help="median iterations may differ by this share (default 0)")
+    cmp.add_argument("--format", choices=("text", "github"), default="text",
+                     help="github: github-action-benchmark's customSmallerIsBetter JSON of NEW")
+
+
+def _add_export(sub: _Subparsers) -> None:
+    """``qpbench export TRACE --step K --out FILE``."""
+    exp = sub.add_parser("export", help="write one QP of a trace as a sparse qpsolvers .npz")
+    exp.add_argument("trace", type=Path)
+    exp.add_argument("--step", type=int, default=0, help="which QP (default 0, the first)")
+    exp.add_argument("--out", type=Path, required=True, help="the .npz file to write")
