@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from threadpoolctl import threadpool_limits
@@ -65,31 +65,58 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     p = plan(args)
     world = World(p.track, args.horizon, args.safe_set_points)
     writer = _writer(args, argv, p.versions, p.track)
-    finished = writer.finished
     options = RunOptions(laps=args.laps, settings=p.settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
                          budget_ms=args.budget_ms, solve_limit_s=args.solve_timeout)
     replay_case = next((c for c in p.cases if c.controller == "mpc"), None)
     progress = RunProgress(args.quiet)
+    todo = _todo(args, p.cases, writer.finished, options, replay_case)
+    done = _CaseDone(args, writer, progress, replay_case)
+    _fly(args, world, todo, progress, done)
+    _replay_and_report(args, argv, p, writer, done)
+    return 0
+
+
+def _todo(args: argparse.Namespace, cases: list[Case], finished: set[str], options: RunOptions,
+          replay_case: Case | None) -> list[tuple[Case, RunOptions]]:
+    """The cases still to fly, each with its options; a case finished before is kept."""
     todo = []
-    for case in p.cases:
+    for case in cases:
         if case.id in finished:
             print(f"{case.id}: finished before, kept")
             continue
         record = args.record is not None or (args.replay and case == replay_case)
         todo.append((case, replace(options, record=record)))
-    replayed: list[TraceRecorder] = []
+    return todo
 
-    def done(case: Case, run: Any) -> None:
-        writer.add(run.entry, run.rows, run.traces)
-        progress.say(_case_line(run.entry))
-        if run.recorder is not None and args.record is not None:
-            run.recorder.save(args.record, _case_meta(run.entry))
-            progress.say(f"recorded {len(run.recorder.updates)} QPs in {args.record}")
-        if case == replay_case and run.recorder is not None and run.recorder.updates:
-            run.recorder.save(args.out / "mpc.trace.npz", _case_meta(run.entry))
-            replayed.append(run.recorder)
 
+@dataclass
+class _CaseDone:
+    """What happens as each case ends: its results saved, its line said, its trace kept."""
+
+    args: argparse.Namespace
+    writer: ResultsWriter
+    progress: RunProgress
+    replay_case: Case | None
+    replayed: list[TraceRecorder] = field(default_factory=list)
+    """The recorded QP sequence of ``replay_case``, once it has flown with one."""
+
+    def __call__(self, case: Case, run: Any) -> None:
+        """Save ``run``, the outcome of ``case``, and the traces the options ask for."""
+        self.writer.add(run.entry, run.rows, run.traces)
+        self.progress.say(_case_line(run.entry))
+        record = self.args.record
+        if run.recorder is not None and record is not None:
+            run.recorder.save(record, _case_meta(run.entry))
+            self.progress.say(f"recorded {len(run.recorder.updates)} QPs in {record}")
+        if case == self.replay_case and run.recorder is not None and run.recorder.updates:
+            run.recorder.save(self.args.out / "mpc.trace.npz", _case_meta(run.entry))
+            self.replayed.append(run.recorder)
+
+
+def _fly(args: argparse.Namespace, world: World, todo: list[tuple[Case, RunOptions]],
+         progress: RunProgress, done: _CaseDone) -> None:
+    """Fly the cases, in worker processes side by side when ``--jobs`` asks for it."""
     with threadpool_limits(limits=1), progress.running():  # BLAS, OpenMP: one thread
         if args.jobs > 1 and not args.in_process:
             jobs = [(case, o, progress.case(case, _laps(args, case))) for case, o in todo]
@@ -97,14 +124,18 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
         else:
             for case, o in todo:
                 done(case, _run_one(args, world, case, o, progress.case(case, _laps(args, case))))
+
+
+def _replay_and_report(args: argparse.Namespace, argv: list[str], p: Plan,
+                       writer: ResultsWriter, done: _CaseDone) -> None:
+    """Say what was written, replay the MPC lap's QPs across the backends, write the report."""
     print(f"wrote {writer.results_path}, {args.out / 'solves.csv'} and {args.out / 'laps.npz'}")
-    if replayed and args.replay:
-        print(f"replaying the {len(replayed[0].updates)} QPs of {replay_case.id} "  # type: ignore[union-attr]
+    if done.replayed and args.replay and done.replay_case is not None:
+        print(f"replaying the {len(done.replayed[0].updates)} QPs of {done.replay_case.id} "
               "with every backend of the run")
         run_replay(args.out / "mpc.trace.npz", args.out, argv, p.solvers, p.modes, p.profiles,
                    p.settings, repeats=1, say=print)
     print(f"report: {write_report(args.out)}")
-    return 0
 
 
 def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
