@@ -23,11 +23,10 @@ from qpbench.cli.options import positive_int
 from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import QPBenchError
-from qpbench.measure.record import SOLVE_FIELDS
 from qpbench.measure.stats import collector_paused
 from qpbench.solvers import backend_class, make_backend
 from qpbench.world.sim import fly_lap
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 
 class StepTimer:
@@ -75,9 +74,8 @@ def fly(world, form, formulation, backend, previous):
     with collector_paused():  # as the experiment flies its laps
         lap = fly_lap(world.model, world.waypoints, timer, extra_steps=world.K + world.N)
     steps = np.diff(np.array(timer.marks))
-    call, over = SOLVE_FIELDS.index("call_ns"), SOLVE_FIELDS.index("overhead_ns")
-    calls = np.array([r[call] for r in controller.records[:-1]])
-    ctrl = np.array([r[over] for r in controller.records[:-1]])
+    calls = np.array([r.call_ns for r in controller.records[:-1]])
+    ctrl = np.array([r.overhead_ns for r in controller.records[:-1]])
     return lap, ctrl, steps - calls - ctrl, calls
 
 

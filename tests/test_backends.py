@@ -8,12 +8,11 @@ from qpbench.control.receding import RecedingController
 from qpbench.control.safe_set import SEARCH_AHEAD, SEARCH_BACK
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import CaseStopped, ConfigError, SolverNotAvailable, Unsupported
-from qpbench.measure.record import SOLVE_FIELDS
 from qpbench.measure.residuals import ResidualChecker
 from qpbench.solvers import Status, available, backend_class, known, make_backend, resolve
 from qpbench.solvers.profiles import TOLERANCE_SETTINGS
 from qpbench.world.drone import INPUT_BOUND, POSITION
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 
 @dataclass(frozen=True)
@@ -335,7 +334,7 @@ def fly(controller, world, steps=5):
     for _ in range(steps):
         inputs.append(controller.control(x))
         x = world.model.step(x, inputs[-1])
-    return inputs, [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    return inputs, [r._asdict() for r in controller.records]
 
 
 def flaky_piqp(qp, good_solves):
@@ -384,7 +383,7 @@ def test_lmpc_first_failure_falls_back_on_the_previous_lap(world):
     u = controller.control(world.lqr_lap.log.x[0])
     np.testing.assert_array_equal(u, params.safe_set.inputs[0])
     (record,) = controller.records
-    assert record[SOLVE_FIELDS.index("ok")] is False
+    assert record.ok is False
 
 
 @needs_piqp
@@ -426,7 +425,7 @@ def test_every_kind_of_failure_is_recorded_with_its_reason(world, tamper, reason
     controller = RecedingController(params, Rigged(piqp, tamper))
     controller._z, controller._y = good._z, good._y
     u = controller.control(world.lqr_lap.log.x[1])
-    (record,) = [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    (record,) = [r._asdict() for r in controller.records]
     assert not record["ok"] and record["reason"].startswith(reason) and record["streak"] == 1
     shifted = params.formulation.warm_start(good._z, good._y, 1)
     np.testing.assert_array_equal(u, params.formulation.inputs(shifted.x)[0])
@@ -474,7 +473,7 @@ def test_a_solver_without_duals_is_judged_on_its_primal_residual(world):
     piqp = make_backend("piqp", params.formulation.qp)
     controller = RecedingController(params, Rigged(piqp, lambda r: replace(r, y=None)))
     controller.control(world.lqr_lap.log.x[0])
-    (record,) = [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    (record,) = [r._asdict() for r in controller.records]
     assert record["ok"] and np.isnan(record["dual_residual"]) and np.isnan(record["duality_gap"])
 
 
@@ -483,7 +482,7 @@ def test_the_solve_record_names_the_checked_residuals(world):
     params = lmpc_params(world)
     controller = RecedingController(params, make_backend("piqp", params.formulation.qp))
     controller.control(world.lqr_lap.log.x[0])
-    (record,) = [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    (record,) = [r._asdict() for r in controller.records]
     res = controller.checker(controller._z, controller._y)
     names = {"objective": res.objective, "primal_residual": res.primal,
              "dual_residual": res.dual, "duality_gap": res.gap,

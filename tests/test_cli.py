@@ -149,7 +149,7 @@ def test_laps_are_flown_with_the_garbage_collector_paused(gc_during_solves):
     import qpbench.run.flight as flight
     from qpbench.control.scenario import World
     from qpbench.run.cases import Case, RunOptions
-    from qpbench.world.track import load_track
+    from qpbench.world.track_file import load_track
 
     seen = gc_during_solves(flight)
     case = Case("mpc", "piqp", "hot", "default", "loop", "safe")

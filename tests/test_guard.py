@@ -8,10 +8,9 @@ import pytest
 
 from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
-from qpbench.measure.record import SOLVE_FIELDS
 from qpbench.solvers import Status, backend_class, make_backend
 from qpbench.solvers.guard import GuardedBackend
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 PIQP = backend_class("piqp")
 LIMIT_S = 5.0
@@ -38,7 +37,7 @@ def fly(world, backend_of, steps):
         inputs.append(controller.control(x))
         x = world.model.step(x, inputs[-1])
     backend.close()
-    return np.array(inputs), [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    return np.array(inputs), [r._asdict() for r in controller.records]
 
 
 def misbehaving(fault, at):

@@ -11,13 +11,12 @@ from qpbench.cli.main import main
 from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import TraceError
-from qpbench.measure.record import SOLVE_FIELDS
 from qpbench.measure.replay import Reference, reference, replay
 from qpbench.measure.replay_summary import ReplayRow, performance_profile
 from qpbench.measure.residuals import ResidualChecker
 from qpbench.measure.trace import TraceRecorder, export_qp, load_qp, load_trace
 from qpbench.solvers import make_backend
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 STEPS = 25
 
@@ -41,7 +40,7 @@ def recorded(world, tmp_path_factory):
         x = world.model.step(x, controller.control(x))
     path = tmp_path_factory.mktemp("trace") / "lmpc.npz"
     recorder.save(path, {"id": "lmpc/piqp/hot/default/safe"})
-    return path, recorder, [dict(zip(SOLVE_FIELDS, r)) for r in controller.records]
+    return path, recorder, [r._asdict() for r in controller.records]
 
 
 def test_a_trace_holds_the_exact_sequence(recorded):

@@ -43,7 +43,7 @@ from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case, RunOptions
 from qpbench.run.flight import run_case
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun, solve_summary
 from qpbench.solvers import MODES, PROFILES, resolve
-from qpbench.world.track import load_track
+from qpbench.world.track_file import load_track
 
 if sys.version_info >= (3, 11):
     import tomllib
