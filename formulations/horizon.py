@@ -175,7 +175,7 @@ class Horizon:
     def bind(self, positions: dict[str, np.ndarray]) -> None:
         """Keep the index maps of the per-step writes, once the pattern is built.
 
-        ``maps`` are the horizon's arguments of :func:`formulations.kernels.write_horizon`:
+        ``maps`` are the horizon's arguments of :func:`formulations._kernels.write_horizon`:
         the initial-state rows, the rows taking the track's lower and upper bounds, and
         where the normals live in ``A.data`` (the exact form repeats them in its upper rows).
         """

@@ -18,8 +18,8 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
+from formulations._kernels import write_lmpc
 from formulations.horizon import Horizon
-from formulations.kernels import write_lmpc
 from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate
 from formulations.receding import RecedingQP
 

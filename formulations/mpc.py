@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from formulations._kernels import write_mpc
 from formulations.horizon import Horizon
-from formulations.kernels import write_mpc
 from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate
 from formulations.receding import RecedingQP
 

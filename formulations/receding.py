@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from formulations._kernels import shift
 from formulations.horizon import Horizon
-from formulations.kernels import shift
 from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
 
 
@@ -49,7 +49,7 @@ class RecedingQP:
             model.A, model.B, model.C, horizon.x.start, horizon.last_state, horizon.last_input,
             np.ascontiguousarray(self._simplex(), dtype=np.int64),
         )
-        """The constant arguments of :func:`formulations.kernels.shift`."""
+        """The constant arguments of :func:`formulations._kernels.shift`."""
         self._empty = np.zeros(0)
 
     # --- what subclasses add -----------------------------------------------------
@@ -98,7 +98,7 @@ class RecedingQP:
         input. ``advance`` is how many points the LMPC safe set moved along the previous
         lap: its weights move back by as many places and are renormalised. ``x0``, when
         given, is the new step's initial state, which the hint's first state takes. One
-        compiled call (:func:`formulations.kernels.shift`).
+        compiled call (:func:`formulations._kernels.shift`).
         """
         empty = self._empty
         if x0 is None:

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from formulations.kernels import affine_step
+from formulations._kernels import affine_step
 
 
 @njit(cache=True)

@@ -13,7 +13,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from formulations.kernels import affine_step
+from formulations._kernels import affine_step
 
 DT = 0.05
 """Seconds per step, as the paper counts lap time (steps x 0.05 s)."""
@@ -119,7 +119,7 @@ class DroneModel:
     def step(self, x: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Advance one step: ``A x + B u + C``, into ``out`` when given.
 
-        One compiled call (:func:`formulations.kernels.affine_step`): the plant steps once per
+        One compiled call (:func:`formulations._kernels.affine_step`): the plant steps once per
         closed-loop step, so this is harness overhead.
         """
         if out is None:
