@@ -12,19 +12,37 @@ against hand-built QPs.
 
 Index maps name positions: ``*_rows`` in ``l``/``u``, ``*_vars`` in ``q`` or a solution,
 ``*_pos`` in ``A.data``.
+
+A kernel's constant arguments lead its parameters and come from a named bundle
+(:class:`MPCWriteArrays`, :class:`LMPCWriteArrays`, :class:`ShiftArrays`) that the
+formulation builds once and unpacks at each call, ``kernel(*bundle, ...)``; the step's own
+values follow. A bundle's fields are the kernel's leading parameters, name for name (the
+tests check it). The bundle itself never enters a kernel: numba would type the tuple at
+every call, which costs several microseconds.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 
+class HorizonMaps(NamedTuple):
+    """The horizon's index maps, the leading arguments of :func:`write_horizon`."""
+
+    initial_rows: np.ndarray
+    lower_rows: np.ndarray
+    upper_rows: np.ndarray
+    normal_pos: np.ndarray
+
+
 @njit(cache=True)
 def write_horizon(
-    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray, first: int,
     initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
     normal_pos: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray,
+    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray, first: int,
 ) -> None:  # pragma: no cover - compiled
     """The initial-state rows and the track rows: ``x0``, the bounds and the normals.
 
@@ -56,22 +74,39 @@ def gather(
         A_values[i] = A_data[A_changing[i]]
 
 
+class LMPCWriteArrays(NamedTuple):
+    """LMPC's index maps and QP arrays, the leading arguments of :func:`write_lmpc`."""
+
+    initial_rows: np.ndarray
+    lower_rows: np.ndarray
+    upper_rows: np.ndarray
+    normal_pos: np.ndarray
+    safe_set_pos: np.ndarray
+    lambda_vars: np.ndarray
+    q: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    A_data: np.ndarray
+    A_changing: np.ndarray
+    A_values: np.ndarray
+
+
 @njit(cache=True)
 def write_lmpc(
-    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-    track_first: int, initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
-    normal_pos: np.ndarray, safe_set: np.ndarray, cost_to_go: np.ndarray, first: int,
-    safe_set_pos: np.ndarray, lambda_vars: np.ndarray,
+    initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
+    normal_pos: np.ndarray, safe_set_pos: np.ndarray, lambda_vars: np.ndarray,
     q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray,
-    A_values: np.ndarray,
+    A_values: np.ndarray, x0: np.ndarray, normals: np.ndarray, lower: np.ndarray,
+    upper: np.ndarray, track_first: int, safe_set: np.ndarray, cost_to_go: np.ndarray,
+    first: int,
 ) -> None:  # pragma: no cover - compiled
     """LMPC's step: the horizon's rows, ``-X_SS`` in the terminal rows, ``Q_SS`` in ``q``.
 
     The K safe-set points are ``safe_set[first : first + K]`` with their ``cost_to_go``;
     the track rows start at ``track_first`` (:func:`write_horizon`).
     """
-    write_horizon(x0, normals, lower, upper, track_first, initial_rows, lower_rows,
-                  upper_rows, normal_pos, l, u, A_data)
+    write_horizon(initial_rows, lower_rows, upper_rows, normal_pos, l, u, A_data,
+                  x0, normals, lower, upper, track_first)
     K, nx = safe_set_pos.shape
     for j in range(K):
         for i in range(nx):
@@ -80,14 +115,33 @@ def write_lmpc(
     gather(A_data, A_changing, A_values)
 
 
+class MPCWriteArrays(NamedTuple):
+    """MPC's index maps, weights and QP arrays, the leading arguments of :func:`write_mpc`."""
+
+    initial_rows: np.ndarray
+    lower_rows: np.ndarray
+    upper_rows: np.ndarray
+    normal_pos: np.ndarray
+    stage_weight: np.ndarray
+    terminal_weight: np.ndarray
+    state_vars: np.ndarray
+    terminal_rows: np.ndarray
+    q: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    A_data: np.ndarray
+    A_changing: np.ndarray
+    A_values: np.ndarray
+
+
 @njit(cache=True)
 def write_mpc(
-    x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray,
     initial_rows: np.ndarray, lower_rows: np.ndarray, upper_rows: np.ndarray,
-    normal_pos: np.ndarray, x_f: np.ndarray, stage_weight: np.ndarray,
-    terminal_weight: np.ndarray, state_vars: np.ndarray, terminal_rows: np.ndarray,
+    normal_pos: np.ndarray, stage_weight: np.ndarray, terminal_weight: np.ndarray,
+    state_vars: np.ndarray, terminal_rows: np.ndarray,
     q: np.ndarray, l: np.ndarray, u: np.ndarray, A_data: np.ndarray, A_changing: np.ndarray,
-    A_values: np.ndarray,
+    A_values: np.ndarray, x0: np.ndarray, normals: np.ndarray, lower: np.ndarray,
+    upper: np.ndarray, x_f: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """MPC's step: the horizon's rows, the target's gradient in ``q``, the terminal rows.
 
@@ -95,8 +149,8 @@ def write_mpc(
     ``-2 P``: the gradient of x_k is ``-2 Q x_f`` for k < N and ``-2 P x_f`` for x_N;
     the terminal rows take ``x_f`` as both bounds.
     """
-    write_horizon(x0, normals, lower, upper, 0, initial_rows, lower_rows, upper_rows,
-                  normal_pos, l, u, A_data)
+    write_horizon(initial_rows, lower_rows, upper_rows, normal_pos, l, u, A_data,
+                  x0, normals, lower, upper, 0)
     N, nx = state_vars.shape[0] - 1, x_f.size
     for i in range(nx):
         g = stage_weight[i] * x_f[i]
@@ -129,11 +183,25 @@ def affine_step(
         out[i] = acc + C[i]
 
 
+class ShiftArrays(NamedTuple):
+    """The shift's index maps, model and positions, the leading arguments of :func:`shift`."""
+
+    primal_index: np.ndarray
+    dual_index: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    first_state: int
+    last_state: int
+    last_input: int
+    simplex_vars: np.ndarray
+
+
 @njit(cache=True)
 def shift(
-    z: np.ndarray, y: np.ndarray, x0: np.ndarray, primal_index: np.ndarray,
-    dual_index: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray, first_state: int,
-    last_state: int, last_input: int, simplex_vars: np.ndarray, advance: int,
+    primal_index: np.ndarray, dual_index: np.ndarray, A: np.ndarray, B: np.ndarray,
+    C: np.ndarray, first_state: int, last_state: int, last_input: int,
+    simplex_vars: np.ndarray, z: np.ndarray, y: np.ndarray, x0: np.ndarray, advance: int,
     x: np.ndarray, y_out: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """The warm start: ``z`` and ``y`` gathered one step on into ``x`` and ``y_out``.

@@ -25,6 +25,7 @@ from functools import cached_property
 
 import numpy as np
 
+from formulations._kernels import HorizonMaps
 from formulations.qp import Block, LayoutBuilder, PatternBuilder
 
 TRACK_PAIRS = 2
@@ -175,9 +176,10 @@ class Horizon:
     def bind(self, positions: dict[str, np.ndarray]) -> None:
         """Keep the index maps of the per-step writes, once the pattern is built.
 
-        ``maps`` are the horizon's arguments of :func:`formulations._kernels.write_horizon`:
-        the initial-state rows, the rows taking the track's lower and upper bounds, and
-        where the normals live in ``A.data`` (the exact form repeats them in its upper rows).
+        ``maps`` (:class:`~formulations._kernels.HorizonMaps`) are the horizon's arguments of
+        :func:`formulations._kernels.write_horizon`: the initial-state rows, the rows taking
+        the track's lower and upper bounds, and where the normals live in ``A.data`` (the
+        exact form repeats them in its upper rows).
         """
         pos = positions["track_normals"]  # (N, rows_per_step, 3)
         normal_pos = [pos[:, :TRACK_PAIRS]]
@@ -186,8 +188,9 @@ class Horizon:
         if self.slack.kind == "exact":
             normal_pos.append(pos[:, TRACK_PAIRS:])
             upper_rows = track[:, TRACK_PAIRS:]
-        self.maps = tuple(np.ascontiguousarray(a, dtype=np.int64) for a in (
-            self.initial.index()[0], lower_rows, upper_rows, np.stack(normal_pos)))
+        self.maps = HorizonMaps(
+            initial_rows=_int_index(self.initial.index()[0]), lower_rows=_int_index(lower_rows),
+            upper_rows=_int_index(upper_rows), normal_pos=_int_index(np.stack(normal_pos)))
         self.last_state = self.x.stop - self.model.nx
         self.last_input = self.u.stop - self.model.nu
 
@@ -210,3 +213,8 @@ class Horizon:
         """Row blocks indexed by prediction step, whose duals shift with the solution."""
         blocks = [self.dynamics, self.state_box, self.input_box, self.track]
         return blocks + ([self.slack_box] if self.slack_box is not None else [])
+
+
+def _int_index(a: np.ndarray) -> np.ndarray:
+    """``a`` as a contiguous int64 index map, as the kernels take them."""
+    return np.ascontiguousarray(a, dtype=np.int64)

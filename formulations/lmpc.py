@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from formulations._kernels import write_lmpc
+from formulations._kernels import LMPCWriteArrays, write_lmpc
 from formulations.horizon import Horizon
 from formulations.qp import LayoutBuilder, PatternBuilder, QPUpdate
 from formulations.receding import RecedingQP
@@ -55,7 +55,11 @@ class LMPCFormulation(RecedingQP):
         self.K, self.Q_mu = K, Q_mu
         super().__init__(horizon)
         self._safe_set_pos = np.ascontiguousarray(self._positions["safe_set"])  # (K, nx)
-        self._lambda_vars = self.lam.index()[0]
+        self._write_arrays = LMPCWriteArrays(
+            **horizon.maps._asdict(), **self._qp_arrays,
+            safe_set_pos=self._safe_set_pos, lambda_vars=self.lam.index()[0],
+        )
+        """The constant arguments of :func:`formulations._kernels.write_lmpc`."""
 
     def _add_blocks(self, layout: LayoutBuilder) -> None:
         nx = self.horizon.model.nx
@@ -139,10 +143,8 @@ class LMPCFormulation(RecedingQP):
                 f"{len(tables.states)}, N = {self.horizon.N} rows from {track_first} of "
                 f"{len(tables.normals)}")
         t = tables
-        write_lmpc(
-            x0, t.normals, t.lower, t.upper, track_first, *self.horizon.maps, t.states,
-            t.cost_to_go, first, self._safe_set_pos, self._lambda_vars, *self._qp_arrays,
-        )
+        write_lmpc(*self._write_arrays, x0, t.normals, t.lower, t.upper, track_first, t.states,
+                   t.cost_to_go, first)
         return self._update
 
     def _simplex(self) -> np.ndarray:

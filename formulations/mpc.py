@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from formulations._kernels import write_mpc
+from formulations._kernels import MPCWriteArrays, write_mpc
 from formulations.horizon import Horizon
 from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate
 from formulations.receding import RecedingQP
@@ -39,10 +39,12 @@ class MPCFormulation(RecedingQP):
         self.Q, self.R, self.u_ref = Q, R, u_ref
         self.P_terminal, self.Q_mu = (P_terminal + P_terminal.T) / 2, Q_mu
         super().__init__(horizon)
-        self._stage_weight = -2.0 * np.diag(self.Q)
-        self._terminal_weight = -2.0 * self.P_terminal
-        self._state_vars = horizon.x.index()
-        self._terminal_rows = self.terminal.index()[0]
+        self._write_arrays = MPCWriteArrays(
+            **horizon.maps._asdict(), **self._qp_arrays,
+            stage_weight=-2.0 * np.diag(self.Q), terminal_weight=-2.0 * self.P_terminal,
+            state_vars=horizon.x.index(), terminal_rows=self.terminal.index()[0],
+        )
+        """The constant arguments of :func:`formulations._kernels.write_mpc`."""
 
     def _add_blocks(self, layout: LayoutBuilder) -> None:
         nx = self.horizon.model.nx
@@ -76,8 +78,5 @@ class MPCFormulation(RecedingQP):
         self.horizon.check_step(x0, normals, lower, upper)
         if x_f.shape != (self.horizon.model.nx,):
             raise ValueError(f"x_f must be ({self.horizon.model.nx},), got {x_f.shape}")
-        write_mpc(
-            x0, normals, lower, upper, *self.horizon.maps, x_f, self._stage_weight,
-            self._terminal_weight, self._state_vars, self._terminal_rows, *self._qp_arrays,
-        )
+        write_mpc(*self._write_arrays, x0, normals, lower, upper, x_f)
         return self._update

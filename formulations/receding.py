@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from formulations._kernels import shift
+from formulations._kernels import ShiftArrays, shift
 from formulations.horizon import Horizon
 from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
 
@@ -38,19 +38,24 @@ class RecedingQP:
         P = self._cost(q)
         self.qp = SparseQP(P, q, A, l, u, self.layout, A_changing)
         A_values = A.data[A_changing]
-        self._qp_arrays = (q, l, u, A.data, self.qp.A_changing, A_values)
-        """The arrays the write kernels end with, all written in place at every step."""
+        self._qp_arrays = {"q": q, "l": l, "u": u, "A_data": A.data,
+                           "A_changing": self.qp.A_changing, "A_values": A_values}
+        """The arrays the write kernels write in place at every step, by parameter name."""
         self._update = QPUpdate(*(_read_only(a) for a in (q, l, u, A_values)))
         """The update every write returns: views of the QP's values (see QPUpdate)."""
-        model = horizon.model
-        self._shift_args = (
-            _shift_index(n, horizon.shifted_variable_blocks()),
-            _shift_index(m, horizon.shifted_row_blocks()),
-            model.A, model.B, model.C, horizon.x.start, horizon.last_state, horizon.last_input,
-            np.ascontiguousarray(self._simplex(), dtype=np.int64),
-        )
-        """The constant arguments of :func:`formulations._kernels.shift`."""
+        self._shift_arrays = self._bind_shift()
         self._empty = np.zeros(0)
+
+    def _bind_shift(self) -> ShiftArrays:
+        """The constant arguments of :func:`formulations._kernels.shift`."""
+        horizon, model = self.horizon, self.horizon.model
+        return ShiftArrays(
+            primal_index=_shift_index(self.layout.n, horizon.shifted_variable_blocks()),
+            dual_index=_shift_index(self.layout.m, horizon.shifted_row_blocks()),
+            A=model.A, B=model.B, C=model.C, first_state=horizon.x.start,
+            last_state=horizon.last_state, last_input=horizon.last_input,
+            simplex_vars=np.ascontiguousarray(self._simplex(), dtype=np.int64),
+        )
 
     # --- what subclasses add -----------------------------------------------------
     def _add_blocks(self, layout: LayoutBuilder) -> None:
@@ -109,7 +114,7 @@ class RecedingQP:
             raise ValueError(f"z and y must be ({self.qp.n},) and ({self.qp.m},), got "
                              f"{z.shape} and {None if y is None else y.shape}")
         x, y_shifted = np.empty(self.qp.n), None if y is None else np.empty(self.qp.m)
-        shift(z, empty if y is None else y, x0, *self._shift_args, advance, x,
+        shift(*self._shift_arrays, z, empty if y is None else y, x0, advance, x,
               empty if y_shifted is None else y_shifted)
         return WarmStart(x, y_shifted)
 

@@ -1,0 +1,34 @@
+"""Each kernel bundle's fields are its kernel's leading parameters, name for name.
+
+A bundle is unpacked into its kernel by position (``kernel(*bundle, ...)``), so a kernel
+parameter renamed or moved without its bundle would feed the kernel the wrong array. A
+kernel fed by several bundles in a row lists them in the order they are unpacked; adding a
+bundle is one row of ``BUNDLES``.
+"""
+
+from __future__ import annotations
+
+import inspect
+
+import pytest
+
+from formulations import _kernels as formulation_kernels
+
+BUNDLES = [
+    (formulation_kernels.write_horizon, (formulation_kernels.HorizonMaps,)),
+    (formulation_kernels.write_mpc, (formulation_kernels.MPCWriteArrays,)),
+    (formulation_kernels.write_lmpc, (formulation_kernels.LMPCWriteArrays,)),
+    (formulation_kernels.shift, (formulation_kernels.ShiftArrays,)),
+]
+
+
+@pytest.mark.parametrize(
+    ("kernel", "bundles"), BUNDLES,
+    ids=[f"{kernel.py_func.__name__}-{'+'.join(b.__name__ for b in bundles)}"
+         for kernel, bundles in BUNDLES],
+)
+def test_a_bundle_names_its_kernels_leading_parameters(kernel, bundles):
+    fields = [name for bundle in bundles for name in bundle._fields]
+    parameters = list(inspect.signature(kernel.py_func).parameters)
+    assert fields == parameters[: len(fields)]
+    assert len(fields) < len(parameters), "a bundle leaves the step's own arguments explicit"
