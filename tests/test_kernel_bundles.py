@@ -13,12 +13,19 @@ import inspect
 import pytest
 
 from formulations import _kernels as formulation_kernels
+from qpbench.world import _kernels as world_kernels
 
 BUNDLES = [
     (formulation_kernels.write_horizon, (formulation_kernels.HorizonMaps,)),
     (formulation_kernels.write_mpc, (formulation_kernels.MPCWriteArrays,)),
     (formulation_kernels.write_lmpc, (formulation_kernels.LMPCWriteArrays,)),
     (formulation_kernels.shift, (formulation_kernels.ShiftArrays,)),
+    (world_kernels.window_nearest, (world_kernels.SearchTables,)),
+    (world_kernels.nearest_waypoint, (world_kernels.SearchTables,)),
+    (world_kernels.project_at, (world_kernels.ProjectionTables,)),
+    (world_kernels.project_many, (world_kernels.ProjectionTables,)),
+    (world_kernels.project_near, (world_kernels.SearchTables, world_kernels.ProjectionTables)),
+    (world_kernels.lap_step, (world_kernels.LapStepArrays,)),
 ]
 
 

@@ -9,11 +9,17 @@ compiles each to one call over the raw arrays (cached on disk after the first ru
 The formulas are those documented in :mod:`qpbench.world.waypoints` and
 :mod:`qpbench.world.sim`; the tests compare the kernels with direct NumPy evaluations of
 the same formulas.
+
+The tables a kernel reads at every call lead its parameters and come from a named bundle
+(:class:`SearchTables`, :class:`ProjectionTables`, :class:`LapStepArrays`) built once and
+unpacked at the call, ``kernel(*bundle, ...)``; a bundle's fields are the kernel's leading
+parameters, name for name (the tests check it).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -21,15 +27,23 @@ from numba import njit
 from formulations._kernels import affine_step
 
 
+class SearchTables(NamedTuple):
+    """The padded waypoint table, the leading arguments of :func:`window_nearest`."""
+
+    padded: np.ndarray
+    window: int
+    n_waypoints: int
+
+
 @njit(cache=True)
 def window_nearest(
-    padded: np.ndarray, window: int, count: int, point: np.ndarray, hint: int
+    padded: np.ndarray, window: int, n_waypoints: int, point: np.ndarray, hint: int
 ) -> int:  # pragma: no cover - compiled
     """Nearest waypoint within ``window`` of ``hint``, or -1 when it sits on the window's edge.
 
     ``padded`` is the waypoint table with ``window`` rows of wrap-around on either side.
     """
-    h = hint % count
+    h = hint % n_waypoints
     best, best_d = 0, math.inf
     for j in range(2 * window + 1):
         d0 = padded[h + j, 0] - point[0]
@@ -40,7 +54,7 @@ def window_nearest(
             best, best_d = j, d
     if best == 0 or best == 2 * window:
         return -1
-    return (h + best - window) % count
+    return (h + best - window) % n_waypoints
 
 
 @njit(cache=True)
@@ -70,6 +84,18 @@ def _local(
     return s[i] + da, b, c
 
 
+class ProjectionTables(NamedTuple):
+    """The waypoints' frames and segments, the leading arguments of :func:`project_at`."""
+
+    p: np.ndarray
+    frame_t: np.ndarray
+    s: np.ndarray
+    kappa: np.ndarray
+    segment: np.ndarray
+    neighbour: np.ndarray
+    length: float
+
+
 @njit(cache=True)
 def project_at(
     p: np.ndarray, frame_t: np.ndarray, s: np.ndarray, kappa: np.ndarray,
@@ -91,31 +117,57 @@ def project_at(
 
 @njit(cache=True)
 def nearest_waypoint(
-    padded: np.ndarray, window: int, count: int, p: np.ndarray, point: np.ndarray, hint: int
+    padded: np.ndarray, window: int, n_waypoints: int, p: np.ndarray, point: np.ndarray,
+    hint: int,
 ) -> int:  # pragma: no cover - compiled
     """Nearest waypoint: :func:`window_nearest` around ``hint``, else a scan of all of ``p``."""
-    i = window_nearest(padded, window, count, point, hint)
+    i = window_nearest(padded, window, n_waypoints, point, hint)
     if i >= 0:
         return i
-    return nearest_in_range(p, 0, count, point)
+    return nearest_in_range(p, 0, n_waypoints, point)
 
 
 @njit(cache=True)
 def project_near(
-    padded: np.ndarray, window: int, count: int,
+    padded: np.ndarray, window: int, n_waypoints: int,
     p: np.ndarray, frame_t: np.ndarray, s: np.ndarray, kappa: np.ndarray,
     segment: np.ndarray, neighbour: np.ndarray, length: float, point: np.ndarray, hint: int,
 ) -> tuple[float, float, float, int]:  # pragma: no cover - compiled
     """:func:`nearest_waypoint`, then :func:`project_at`: ``(s, e_l, e_n, index)``."""
-    i = nearest_waypoint(padded, window, count, p, point, hint)
+    i = nearest_waypoint(padded, window, n_waypoints, p, point, hint)
     foot, b, c = project_at(p, frame_t, s, kappa, segment, neighbour, length, point, i)
     return foot, b, c, i
+
+
+class LapStepArrays(NamedTuple):
+    """Plant, track tables and a lap's log, the leading arguments of :func:`lap_step`."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    position: np.ndarray
+    bound: np.ndarray
+    padded: np.ndarray
+    window: int
+    n_waypoints: int
+    p: np.ndarray
+    frame_t: np.ndarray
+    s: np.ndarray
+    kappa: np.ndarray
+    segment: np.ndarray
+    neighbour: np.ndarray
+    length: float
+    stall_steps: int
+    xs: np.ndarray
+    us: np.ndarray
+    coords: np.ndarray
+    progress: np.ndarray
 
 
 @njit(cache=True)
 def lap_step(
     A: np.ndarray, B: np.ndarray, C: np.ndarray, position: np.ndarray, bound: np.ndarray,
-    padded: np.ndarray, window: int, count: int,
+    padded: np.ndarray, window: int, n_waypoints: int,
     p: np.ndarray, frame_t: np.ndarray, s: np.ndarray, kappa: np.ndarray,
     segment: np.ndarray, neighbour: np.ndarray, length: float,
     stall_steps: int, xs: np.ndarray, us: np.ndarray, coords: np.ndarray,
@@ -134,8 +186,8 @@ def lap_step(
     point = np.empty(3)
     for j in range(3):
         point[j] = xs[k + 1, position[j]]
-    foot, e_l, e_n, i = project_near(padded, window, count, p, frame_t, s, kappa, segment,
-                                     neighbour, length, point, hint)
+    foot, e_l, e_n, i = project_near(padded, window, n_waypoints, p, frame_t, s, kappa,
+                                     segment, neighbour, length, point, hint)
     half = length / 2
     progress[k + 1] = progress[k] + (foot - coords[k, 0] + half) % length - half
     coords[k + 1, 0], coords[k + 1, 1], coords[k + 1, 2] = foot, e_l, e_n

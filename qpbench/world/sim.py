@@ -15,7 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
-from qpbench.world._kernels import lap_step
+from qpbench.world._kernels import LapStepArrays, lap_step
 from qpbench.world.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel
 from qpbench.world.waypoints import Waypoints
 
@@ -125,7 +125,7 @@ def fly_lap(
     controller.reset()
     hint, finish, reason = 0, None, ""
     coords[0] = waypoints.project_one(xs[0, POSITION], 0)[:3]
-    step = (*_bind_step(model, waypoints), limits.stall_steps, xs, us, coords, progress)
+    step = _bind_step(model, waypoints, limits.stall_steps, xs, us, coords, progress)
     max_excursion, stall_m = limits.max_excursion_m, limits.stall_m
     k = 0
     while finish is None or k < finish + extra_steps:
@@ -144,10 +144,16 @@ def fly_lap(
     return _result(waypoints, xs[: k + 1], us[:k], coords[: k + 1], finish, k, reason)
 
 
-def _bind_step(model: DroneModel, waypoints: Waypoints) -> tuple:
-    """The leading arguments of :func:`qpbench.world._kernels.lap_step`: plant and track tables."""
-    return (model.A, model.B, model.C, POSITION, waypoints.bound, *waypoints.search(),
-            *waypoints.geometry())
+def _bind_step(
+    model: DroneModel, waypoints: Waypoints, stall_steps: int, xs: np.ndarray, us: np.ndarray,
+    coords: np.ndarray, progress: np.ndarray,
+) -> LapStepArrays:
+    """The constant arguments of :func:`qpbench.world._kernels.lap_step` for one lap."""
+    return LapStepArrays(
+        A=model.A, B=model.B, C=model.C, position=POSITION, bound=waypoints.bound,
+        **waypoints.search_tables._asdict(), **waypoints.projection_tables._asdict(),
+        stall_steps=stall_steps, xs=xs, us=us, coords=coords, progress=progress,
+    )
 
 
 def _lap_failure(limits: LapLimits, k: int, excursion: float) -> str:

@@ -26,7 +26,13 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy.spatial import cKDTree
 
-from qpbench.world._kernels import nearest_waypoint, project_many, project_near
+from qpbench.world._kernels import (
+    ProjectionTables,
+    SearchTables,
+    nearest_waypoint,
+    project_many,
+    project_near,
+)
 from qpbench.world.geometry import Centreline, frames
 from qpbench.world.track import Track
 
@@ -79,17 +85,27 @@ class Waypoints:
         self.bound = np.array([track.half_width, track.half_height])
         self._tree = cKDTree(self.p)
         padded = np.concatenate([self.p[-window:], self.p, self.p[:window]])
-        self._padded = padded
         windows = sliding_window_view(padded, 2 * window + 1, axis=0)[:count]
         self._windows = np.ascontiguousarray(np.swapaxes(windows, 1, 2))  # (count, 2w+1, 3)
         self._offsets = np.einsum("nij,nj->ni", self.frame_t[:, 1:, :], self.p)
+        self.search_tables = SearchTables(padded=padded, window=window, n_waypoints=count)
+        """The tables the hinted search reads (:func:`~qpbench.world._kernels.window_nearest`)."""
+        self.projection_tables = self._projection_tables()
+        """The tables the projection kernels read (:func:`~qpbench.world._kernels.project_at`)."""
+
+    def _projection_tables(self) -> ProjectionTables:
+        """The waypoints' frames, with each one's segment and the neighbours across its ends."""
         seg = self.centreline.segment_index(self.s)
         starts = self.centreline.segment_starts
         ends = np.append(starts[1:], self.length)
-        self._segment = np.stack([starts[seg], ends[seg]], axis=1)
-        first_after = np.searchsorted(seg, seg, side="right") % count
-        last_before = (np.searchsorted(seg, seg, side="left") - 1) % count
-        self._neighbour = np.stack([first_after, last_before], axis=1).astype(np.int64)
+        first_after = np.searchsorted(seg, seg, side="right") % self.count
+        last_before = (np.searchsorted(seg, seg, side="left") - 1) % self.count
+        return ProjectionTables(
+            p=self.p, frame_t=self.frame_t, s=self.s, kappa=self.kappa,
+            segment=np.stack([starts[seg], ends[seg]], axis=1),
+            neighbour=np.stack([first_after, last_before], axis=1).astype(np.int64),
+            length=self.length,
+        )
 
     # nearest waypoint -------------------------------------------------------------
     def nearest(
@@ -116,14 +132,15 @@ class Waypoints:
 
     def nearest_one(self, point: np.ndarray, hint: int) -> int:
         """Nearest waypoint of one point, searched around ``hint`` (all of them if need be)."""
-        return nearest_waypoint(self._padded, self.window, self.count, self.p, point, hint)
+        return nearest_waypoint(*self.search_tables, self.p, point, hint)
 
     # projection ----------------------------------------------------------------------
     def project(self, points: np.ndarray, hint: np.ndarray | None = None) -> TrackCoords:
         """Track coordinates of points (n, 3), exact inside a segment."""
         points = np.atleast_2d(np.asarray(points, dtype=float))
         i = self.nearest(points, hint)
-        out = project_many(*self.geometry(), np.ascontiguousarray(points), i.astype(np.int64))
+        out = project_many(*self.projection_tables, np.ascontiguousarray(points),
+                           i.astype(np.int64))
         return TrackCoords(out[:, 0], out[:, 1], out[:, 2], i)
 
     def project_one(self, point: np.ndarray, hint: int) -> tuple[float, float, float, int]:
@@ -132,16 +149,7 @@ class Waypoints:
         One compiled call (:func:`qpbench.world._kernels.project_near`): the simulation and MPC
         project the drone at every step.
         """
-        return project_near(*self.search(), *self.geometry(), point, hint)
-
-    def search(self) -> tuple:
-        """The tables the hinted search reads (:func:`~qpbench.world._kernels.window_nearest`)."""
-        return self._padded, self.window, self.count
-
-    def geometry(self) -> tuple:
-        """The tables the projection kernels read (:func:`~qpbench.world._kernels.project_at`)."""
-        return (self.p, self.frame_t, self.s, self.kappa, self._segment, self._neighbour,
-                self.length)
+        return project_near(*self.search_tables, *self.projection_tables, point, hint)
 
     # tube --------------------------------------------------------------------------
     def tube(self, index: np.ndarray, margin: float = 0.0) -> Tube:
