@@ -2,12 +2,14 @@ r"""The compiled residual check (:mod:`qpbench.measure.residuals` documents its 
 
 A check runs after every solve, so its cost is harness overhead: written with NumPy it
 is a dozen array calls, compiled it is one call over the raw CSC arrays (cached on disk
-after the first run). The tests compare it with a direct NumPy evaluation.
+after the first run). The tests compare it with a direct NumPy evaluation. Its constant
+arguments lead and come from :class:`ResidualArrays`, unpacked at the call.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -89,12 +91,27 @@ def _rows(
     return r_p, scale_p, bounds, finite
 
 
+class ResidualArrays(NamedTuple):
+    """A QP's CSC arrays, values and scratch, the leading arguments of :func:`residuals`."""
+
+    A_indptr: np.ndarray
+    A_indices: np.ndarray
+    A_data: np.ndarray
+    P_indptr: np.ndarray
+    P_indices: np.ndarray
+    P_data: np.ndarray
+    q: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    work: np.ndarray
+
+
 @njit(cache=True)
 def residuals(
     A_indptr: np.ndarray, A_indices: np.ndarray, A_data: np.ndarray,
     P_indptr: np.ndarray, P_indices: np.ndarray, P_data: np.ndarray,
-    q: np.ndarray, l: np.ndarray, u: np.ndarray, z: np.ndarray, y: np.ndarray, has_y: bool,
-    work: np.ndarray,
+    q: np.ndarray, l: np.ndarray, u: np.ndarray, work: np.ndarray,
+    z: np.ndarray, y: np.ndarray, has_y: bool,
 ) -> tuple[float, float, float, float, float, float, float]:  # pragma: no cover - compiled
     """Primal residual, dual residual, gap, their three scales and the objective.
 

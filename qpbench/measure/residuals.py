@@ -25,7 +25,7 @@ from typing import NamedTuple
 import numpy as np
 
 from formulations.qp import SparseQP
-from qpbench.measure._kernels import residuals
+from qpbench.measure._kernels import ResidualArrays, residuals
 
 
 class Residuals(NamedTuple):
@@ -57,22 +57,25 @@ class ResidualChecker:
 
     It reads the QP's values as they are at each call, through the arrays it binds once
     (a :class:`~formulations.qp.SparseQP` is written in place, never rebound), in one
-    compiled pass (:func:`qpbench.world._kernels.residuals`): a check runs after every solve, so
-    its cost is harness overhead.
+    compiled pass (:func:`qpbench.measure._kernels.residuals`): a check runs after every
+    solve, so its cost is harness overhead.
     """
 
     def __init__(self, qp: SparseQP) -> None:
         self.qp = qp
         A, P = qp.A, qp.P
-        self._qp_arrays = (A.indptr, A.indices, A.data, P.indptr, P.indices, P.data,
-                           qp.q, qp.l, qp.u)
+        self._arrays = ResidualArrays(
+            A_indptr=A.indptr, A_indices=A.indices, A_data=A.data, P_indptr=P.indptr,
+            P_indices=P.indices, P_data=P.data, q=qp.q, l=qp.l, u=qp.u,
+            work=np.empty(qp.m + qp.n),
+        )
+        """The constant arguments of :func:`qpbench.measure._kernels.residuals`."""
         self._no_y = np.zeros(qp.m)
-        self._work = np.empty(qp.m + qp.n)
 
     def __call__(self, z: np.ndarray, y: np.ndarray | None) -> Residuals:
         """Residuals of primal ``z`` and duals ``y`` (``None`` when the solver gave none)."""
         r_p, r_d, gap, scale_p, scale_d, scale_g, objective = residuals(
-            *self._qp_arrays, np.asarray(z, dtype=float),
-            self._no_y if y is None else np.asarray(y, dtype=float), y is not None, self._work,
+            *self._arrays, np.asarray(z, dtype=float),
+            self._no_y if y is None else np.asarray(y, dtype=float), y is not None,
         )
         return Residuals(objective, r_p, r_d, gap, r_p / scale_p, r_d / scale_d, gap / scale_g)
