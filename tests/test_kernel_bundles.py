@@ -13,6 +13,7 @@ import inspect
 import pytest
 
 from formulations import _kernels as formulation_kernels
+from qpbench.control import _kernels as control_kernels
 from qpbench.measure import _kernels as measure_kernels
 from qpbench.world import _kernels as world_kernels
 
@@ -28,6 +29,7 @@ BUNDLES = [
     (world_kernels.project_near, (world_kernels.SearchTables, world_kernels.ProjectionTables)),
     (world_kernels.lap_step, (world_kernels.LapStepArrays,)),
     (measure_kernels.residuals, (measure_kernels.ResidualArrays,)),
+    (control_kernels.nearest_around, (control_kernels.SafeSetSearch,)),
 ]
 
 

@@ -1,6 +1,11 @@
-"""The compiled nearest-point search of LMPC's safe set (:mod:`qpbench.control.safe_set`)."""
+"""The compiled nearest-point search of LMPC's safe set (:mod:`qpbench.control.safe_set`).
+
+Its constant arguments lead and come from :class:`SafeSetSearch`, unpacked at the call.
+"""
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -8,10 +13,19 @@ from numba import njit
 from qpbench.world._kernels import nearest_in_range
 
 
+class SafeSetSearch(NamedTuple):
+    """The safe set's positions and window, the leading arguments of :func:`nearest_around`."""
+
+    points: np.ndarray
+    back: int
+    ahead: int
+    position: np.ndarray
+
+
 @njit(cache=True)
 def nearest_around(
-    points: np.ndarray, centre: int, back: int, ahead: int, x: np.ndarray,
-    position: np.ndarray,
+    points: np.ndarray, back: int, ahead: int, position: np.ndarray, centre: int,
+    x: np.ndarray,
 ) -> int:  # pragma: no cover - compiled
     """The point of ``points[centre - back : centre + ahead]`` nearest the state's position.
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from formulations.lmpc import LMPCFormulation
 from formulations.qp import QPUpdate
-from qpbench.control._kernels import nearest_around
+from qpbench.control._kernels import SafeSetSearch, nearest_around
 from qpbench.world.drone import DT, POSITION
 from qpbench.world.waypoints import Tube, Waypoints
 
@@ -79,6 +79,9 @@ class LMPCParameters:
                                           tube.lower, tube.upper)
         self._last_start = len(safe_set) - max(K, N + 1)
         """The last start whose K points and N track rows lie within the safe set."""
+        self._search = SafeSetSearch(points=safe_set.positions, back=SEARCH_BACK,
+                                     ahead=SEARCH_AHEAD, position=POSITION)
+        """The constant arguments of :func:`qpbench.control._kernels.nearest_around`."""
         self.reset()
 
     def reset(self) -> None:
@@ -103,8 +106,7 @@ class LMPCParameters:
     def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write x(t), the K safe-set points from the nearest, their cost and the tube."""
         before = self.start
-        nearest = nearest_around(self.safe_set.positions, before, SEARCH_BACK, SEARCH_AHEAD,
-                                 x, POSITION)
+        nearest = nearest_around(*self._search, before, x)
         self.start = start = min(nearest, self._last_start)
         update = self.formulation.update_window(x, self._tables, start, start + 1)
         return update, start - before
