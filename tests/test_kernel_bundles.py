@@ -43,3 +43,11 @@ def test_a_bundle_names_its_kernels_leading_parameters(kernel, bundles):
     parameters = list(inspect.signature(kernel.py_func).parameters)
     assert fields == parameters[: len(fields)]
     assert len(fields) < len(parameters), "a bundle leaves the step's own arguments explicit"
+
+
+def test_every_bundle_of_the_kernel_modules_is_checked():
+    modules = (formulation_kernels, world_kernels, measure_kernels, control_kernels)
+    defined = {obj for module in modules for obj in vars(module).values()
+               if isinstance(obj, type) and issubclass(obj, tuple)
+               and obj.__module__ == module.__name__}
+    assert defined == {bundle for _, bundles in BUNDLES for bundle in bundles}
