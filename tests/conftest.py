@@ -1,6 +1,8 @@
 """Shared test helpers."""
 
+import faulthandler
 import gc
+import os
 
 import pytest
 
@@ -8,6 +10,17 @@ from qpbench.solvers import guard
 
 IN_GUARD = {"now": False}
 """Whether this process is a guard process (in processes forked under :func:`guard_marked`)."""
+
+
+def abort_quietly():
+    """``os.abort()``, in a forked child, without a fault dump on the run's output.
+
+    A child forked by a test inherits pytest's ``faulthandler``, which would print a
+    "Fatal Python error" and the child's stack to the inherited stderr; the death by
+    ``SIGABRT`` that the test looks for is the same without it.
+    """
+    faulthandler.disable()
+    os.abort()
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import abort_quietly
 
 from qpbench.control.receding import SOLVE_FIELDS, RecedingController
 from qpbench.control.safe_set import LMPCParameters, SafeSet
@@ -73,7 +74,7 @@ def test_guarded_solves_are_the_solves_in_process(world, mode):
 
 @pytest.mark.parametrize(("fault", "status", "message"), [
     (lambda: time.sleep(600), Status.TIME_LIMIT, "no answer within 0.5 s"),
-    (os.abort, Status.ERROR, "the solver's process died (signal SIGABRT)"),
+    (abort_quietly, Status.ERROR, "the solver's process died (signal SIGABRT)"),
     (lambda: os._exit(3), Status.ERROR, "the solver's process died (exit code 3)"),
 ])
 def test_a_hung_or_dead_solve_costs_one_step_and_the_next_starts_afresh(

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import IN_GUARD
+from conftest import IN_GUARD, abort_quietly
 
 from qpbench.cli.main import main
 from qpbench.results.files import load_results
@@ -39,7 +39,7 @@ def faulty(name, fault, after=5):
 
 
 def _abort(self, result):
-    os.abort()
+    abort_quietly()
 
 
 def _hang(self, result):
@@ -49,7 +49,7 @@ def _hang(self, result):
 def _kill_the_worker(self, result):
     """Abort; in a guard process, kill the worker instead (as if something outside took it)."""
     if not IN_GUARD["now"]:
-        os.abort()
+        abort_quietly()
     os.kill(os.getppid(), signal.SIGKILL)
     os._exit(0)
 
