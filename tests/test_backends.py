@@ -248,9 +248,22 @@ def recorded(world):
     return out
 
 
+STALLS_ON_SAFE = {"proxsuite"}
+"""Backends that stall on the safe form's nearly-LP QPs at their shipped settings (see the
+README): seconds per solve, so those cases of the recorded sequence are ``slow``."""
+
+
+def _recorded_case(param, form):
+    slow = [pytest.mark.slow] if form == "safe" and param.values[0] in STALLS_ON_SAFE else []
+    return pytest.param(*param.values, form, marks=[*param.marks, *slow],
+                        id=f"{param.id}-{form}")
+
+
+RECORDED_CASES = [_recorded_case(p, form) for p in NATIVE_MODES for form in ("paper", "safe")]
+
+
 @needs_piqp
-@pytest.mark.parametrize("form", ["paper", "safe"])
-@pytest.mark.parametrize(("name", "mode"), NATIVE_MODES)
+@pytest.mark.parametrize(("name", "mode", "form"), RECORDED_CASES)
 def test_recorded_lmpc_sequence(recorded, name, mode, form):
     f, seq, reference = recorded[form]
     backend = make_backend(name, f.qp, mode=mode)

@@ -9,6 +9,7 @@ from qpbench.results.files import FORMAT, VERSION, load_results
 from qpbench.solvers import available, known
 
 
+# Not slow: one LQR lap (no QP), the fast suite's one run through the whole command.
 def test_lqr_run_writes_the_results_contract(tmp_path, capsys):
     assert main(["--controllers", "lqr", "--out", str(tmp_path), "-q"]) == 0
     out = capsys.readouterr().out
@@ -32,6 +33,7 @@ def test_lqr_run_writes_the_results_contract(tmp_path, capsys):
     assert (tmp_path / "solves.csv").exists() and (tmp_path / "laps.npz").exists()
 
 
+@pytest.mark.slow
 def test_short_lmpc_run_records_every_lap_and_solve(tmp_path):
     args = ["--solvers", "piqp", "--controllers", "lmpc", "--laps", "1", "--constraints",
             "paper", "--set", "piqp.max_iter=250", "--out", str(tmp_path), "-q"]
@@ -54,6 +56,7 @@ def test_short_lmpc_run_records_every_lap_and_solve(tmp_path):
     assert solves["solve_ms"]["geomean"] <= solves["solve_ms"]["mean"]
 
 
+@pytest.mark.slow
 def test_unsupported_combinations_are_recorded_not_run(tmp_path, capsys):
     args = ["--solvers", "piqp,qpsolvers:osqp", "--controllers", "mpc", "--modes", "warm",
             "--budget-ms", "0.001", "--out", str(tmp_path), "-q"]
@@ -143,6 +146,7 @@ def test_progress_bars_on_a_terminal_and_log_lines_elsewhere(capsys, caplog):
     assert RunProgress(quiet=True).case(case, 3) is None
 
 
+@pytest.mark.slow
 def test_laps_are_flown_with_the_garbage_collector_paused(gc_during_solves):
     import gc
 

@@ -102,6 +102,7 @@ def failed_rows(out, solver):
             if r["solver"] == solver and r["reason"]]
 
 
+@pytest.mark.slow
 def test_faulty_solvers_end_their_own_case_only(tmp_path):
     out = tmp_path / "run"
     solvers = "t-abort,t-hang,t-memory,piqp"
@@ -127,6 +128,7 @@ def test_faulty_solvers_end_their_own_case_only(tmp_path):
     assert cases["piqp"]["guarded"] is None and not failed_rows(out, "piqp")
 
 
+@pytest.mark.slow
 def test_a_solve_that_hangs_or_crashes_costs_one_step_of_a_guarded_case(tmp_path):
     out = tmp_path / "run"
     assert main(["--solvers", "t-hang-late,t-abort-late,piqp", *MPC_LOOP, "--solve-timeout",
@@ -146,6 +148,7 @@ def test_a_solve_that_hangs_or_crashes_costs_one_step_of_a_guarded_case(tmp_path
         assert case["solves"]["count"] == cases["piqp"]["solves"]["count"]
 
 
+@pytest.mark.slow
 def test_a_case_that_dies_mid_lap_keeps_the_solves_it_sent(tmp_path):
     out = tmp_path / "run"
     assert main(["--solvers", "t-kill-late,t-hang-late,t-memory", *MPC_LOOP,
@@ -169,6 +172,7 @@ def test_a_case_that_dies_mid_lap_keeps_the_solves_it_sent(tmp_path):
         assert len(mine) == solves and all(r.split(",")[6] == "1" for r in mine)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("solver", "reason"), [
     ("t-raise", "status error: RuntimeError: deliberate failure"),
     ("t-garbage", "status error: malformed x: (3,), expected"),
@@ -187,6 +191,7 @@ def test_bad_answers_are_recorded_failures(tmp_path, solver, reason):
     assert sum(reason in row for row in rows) == lap["solver_failures"]
 
 
+@pytest.mark.slow
 def test_results_in_use_are_never_overwritten(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["--controllers", "lqr", "--out", str(out), "-q"]
@@ -198,6 +203,7 @@ def test_results_in_use_are_never_overwritten(tmp_path, capsys):
     assert main([*args, "--overwrite"]) == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("damage", "message"), [
     (lambda p: p.write_text(p.read_text()[:200]), "not valid JSON"),
     (lambda p: p.write_text(json.dumps({**json.loads(p.read_text()), "version": 9})),
@@ -219,6 +225,7 @@ def test_resume_takes_no_other_options(tmp_path, capsys):
     assert "takes no other options" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_keeps_finished_cases_and_completes_the_rest(tmp_path):
     out = tmp_path / "run"
     command = [sys.executable, "-m", "qpbench.cli.main", "--solvers", "piqp,osqp,clarabel",
@@ -246,6 +253,7 @@ def test_sigkill_then_resume_keeps_finished_cases_and_completes_the_rest(tmp_pat
     assert all(after[c]["status"] == "ok" for c in after)
 
 
+@pytest.mark.slow
 def test_cases_side_by_side_with_jobs(tmp_path):
     out = tmp_path / "run"
     assert main(["--solvers", "piqp,t-memory,osqp", *MPC_LOOP, "--jobs", "2", "--out",

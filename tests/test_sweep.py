@@ -67,12 +67,14 @@ def check(out):
     return cases
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_local_pool(tmp_path):
     assert main(["sweep", str(sweep_file(tmp_path)), "--jobs", "2", "--out",
                  str(tmp_path / "out")]) == 0
     check(tmp_path / "out")
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_dask_local_cluster(tmp_path):
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
@@ -87,6 +89,7 @@ def test_a_sweep_on_a_dask_local_cluster(tmp_path):
             [lap["lap_time_s"] for lap in cases[name]["laps"]]  # same figures either way
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
     pytest.importorskip("distributed")
     assert main(["sweep", str(sweep_file(tmp_path)), "--scheduler", "tcp://127.0.0.1:9",
@@ -94,6 +97,7 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_crashing_point_takes_only_itself_down_on_the_local_pool(tmp_path, guard_marked):
     from test_isolation import _kill_the_worker, faulty
 
@@ -114,6 +118,7 @@ def run_crashing_sweep(tmp_path):
                         ("piqp", 10): "ok", ("piqp", 20): "ok"}
 
 
+@pytest.mark.slow
 def test_a_hung_point_is_flown_again_guarded_on_the_local_pool(tmp_path):
     from test_isolation import _hang, faulty
 

@@ -223,6 +223,7 @@ def test_bad_traces_are_rejected(recorded, tmp_path, damage, message):
     assert zipfile.is_zipfile(recorded[0])
 
 
+@pytest.mark.slow
 def test_cli_records_and_replays(tmp_path, capsys):
     trace = tmp_path / "mpc.npz"
     args = ["--solvers", "piqp", "--controllers", "lmpc", "--laps", "1", "--constraints",
@@ -241,6 +242,7 @@ def test_cli_records_and_replays(tmp_path, capsys):
     assert "--record needs exactly one" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_runs_repeat_exactly(tmp_path):
     """Iterations, objectives, statuses and lap times are identical between two runs."""
     outputs = []
