@@ -474,12 +474,11 @@ def test_a_hint_is_made_before_the_solve_for_a_backend_that_takes_it(world, take
 
 
 @pytest.mark.parametrize(("name", "mode", "takes"), [
-    ("osqp", "warm", True), ("osqp", "hot", True), ("osqp", "cold", False),
-    ("piqp", "hot", False), ("clarabel", "hot", False),
+    pytest.param(name, mode, takes, marks=_installed(name)) for name, mode, takes in [
+        ("osqp", "warm", True), ("osqp", "hot", True), ("osqp", "cold", False),
+        ("piqp", "hot", False), ("clarabel", "hot", False)]
 ])
 def test_which_backends_take_a_hint(world, name, mode, takes):
-    if name not in INSTALLED:
-        pytest.skip(f"{name} is not installed")
     assert make_backend(name, lmpc_params(world).formulation.qp, mode=mode).takes_hint is takes
 
 

@@ -8,6 +8,7 @@ from formulations.qp import QPUpdate
 from formulations.split import Split, to_qpsolvers
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.measure.residuals import ResidualChecker
+from qpbench.solvers import available, make_backend
 from qpbench.world.track import load_track
 
 
@@ -85,13 +86,12 @@ form's QP hangs on the data's last bits: with the states scaled by 1 +- 1e-15 it
 #63). With these it took 407 to 518 in the same six runs."""
 
 
-@pytest.mark.parametrize("name", ["osqp", "piqp", "clarabel", "proxsuite"])
+@pytest.mark.parametrize("name", [
+    pytest.param(name, marks=pytest.mark.skipif(name not in available(),
+                                                reason=f"{name} is not installed"))
+    for name in ("osqp", "piqp", "clarabel", "proxsuite")])
 @pytest.mark.parametrize("form", ["paper", "safe"])
 def test_residuals_of_real_solves_match_qpsolvers(world, form, name):
-    from qpbench.solvers import available, make_backend
-
-    if name not in available():
-        pytest.skip(f"{name} is not installed")
     qp = lmpc_qp(world, form)
     update = QPUpdate(qp.q.copy(), qp.l.copy(), qp.u.copy(), qp.A.data[qp.A_changing])
     backend = make_backend(name, qp, mode="cold", settings=SETTINGS.get(name, {}))

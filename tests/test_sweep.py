@@ -1,5 +1,7 @@
 """Sweeps: the grid file, a local pool, and a Dask LocalCluster with two workers."""
 
+import importlib.util
+
 import pytest
 
 from qpbench.cli.main import main
@@ -16,6 +18,10 @@ solvers = ["piqp", "osqp"]
 horizon = [10, 20]
 tracks = ["loop"]
 """
+
+
+needs_distributed = pytest.mark.skipif(importlib.util.find_spec("distributed") is None,
+                                       reason="dask's distributed is not installed")
 
 
 def sweep_file(tmp_path, text=GRID):
@@ -75,8 +81,10 @@ def test_a_sweep_on_a_local_pool(tmp_path):
 
 
 @pytest.mark.slow
+@needs_distributed
 def test_a_sweep_on_a_dask_local_cluster(tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed
+
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         assert main(["sweep", str(sweep_file(tmp_path)), "--scheduler",
@@ -90,8 +98,8 @@ def test_a_sweep_on_a_dask_local_cluster(tmp_path):
 
 
 @pytest.mark.slow
+@needs_distributed
 def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
-    pytest.importorskip("distributed")
     assert main(["sweep", str(sweep_file(tmp_path)), "--scheduler", "tcp://127.0.0.1:9",
                  "--out", str(tmp_path / "out")]) == 2
     assert "cannot reach the Dask scheduler" in capsys.readouterr().err
