@@ -245,9 +245,22 @@ def recorded(world):
     return out
 
 
+STALLS_ON_SAFE = {"proxsuite"}
+"""Backends that stall on the safe form's nearly-LP QPs at their shipped settings (see the
+README): seconds per solve, so those cases of the recorded sequence are ``slow``."""
+
+
+def _recorded_case(param, form):
+    slow = [pytest.mark.slow] if form == "safe" and param.values[0] in STALLS_ON_SAFE else []
+    return pytest.param(*param.values, form, marks=[*param.marks, *slow],
+                        id=f"{param.id}-{form}")
+
+
+RECORDED_CASES = [_recorded_case(p, form) for p in NATIVE_MODES for form in ("paper", "safe")]
+
+
 @needs_piqp
-@pytest.mark.parametrize("form", ["paper", "safe"])
-@pytest.mark.parametrize(("name", "mode"), NATIVE_MODES)
+@pytest.mark.parametrize(("name", "mode", "form"), RECORDED_CASES)
 def test_recorded_lmpc_sequence(recorded, name, mode, form):
     f, seq, reference = recorded[form]
     backend = make_backend(name, f.qp, mode=mode)
@@ -458,12 +471,11 @@ def test_a_hint_is_made_before_the_solve_for_a_backend_that_takes_it(world, take
 
 
 @pytest.mark.parametrize(("name", "mode", "takes"), [
-    ("osqp", "warm", True), ("osqp", "hot", True), ("osqp", "cold", False),
-    ("piqp", "hot", False), ("clarabel", "hot", False),
+    pytest.param(name, mode, takes, marks=_installed(name)) for name, mode, takes in [
+        ("osqp", "warm", True), ("osqp", "hot", True), ("osqp", "cold", False),
+        ("piqp", "hot", False), ("clarabel", "hot", False)]
 ])
 def test_which_backends_take_a_hint(world, name, mode, takes):
-    if name not in INSTALLED:
-        pytest.skip(f"{name} is not installed")
     assert make_backend(name, lmpc_params(world).formulation.qp, mode=mode).takes_hint is takes
 
 
