@@ -15,10 +15,13 @@ The frame of the track at heading :math:`\theta` and climb :math:`\phi` is
     \sin\phi & 0 & \cos\phi
     \end{bmatrix}
 
-A horizontal arc turns :math:`\theta` at ``1/radius`` per metre with :math:`\phi` held (a
-helix when :math:`\phi \ne 0`, so e_l stays horizontal and the track never twists); a
-vertical arc turns :math:`\phi` with :math:`\theta` held, through the vertical and upside
-down if it must. The exact map is :math:`p(s, e_l, e_n) = c(s) + e_l e_l(s) + e_n e_n(s)`.
+A horizontal arc turns :math:`\theta` with :math:`\phi` held (a helix when
+:math:`\phi \ne 0`, so e_l stays horizontal and the track never twists): at ``1/radius``
+per metre, and at ``-1/radius`` while the track is upside down (:math:`\cos\phi < 0`), so
+that a positive radius always curves toward the track's own lateral axis e_l, whichever
+way up the track is (as the authors' tracks are written). A vertical arc turns
+:math:`\phi` with :math:`\theta` held, through the vertical and upside down if it must.
+The exact map is :math:`p(s, e_l, e_n) = c(s) + e_l e_l(s) + e_n e_n(s)`.
 """
 
 from __future__ import annotations
@@ -92,17 +95,18 @@ def _along(
     r = np.where(straight, 1.0, radius)
     horiz = ~straight & ~vertical
     vert = ~straight & vertical
-    th = np.where(horiz, th0 + d / r, th0)
-    ph = np.where(vert, ph0 + d / r, ph0)
     ct0, st0, cp0, sp0 = np.cos(th0), np.sin(th0), np.cos(ph0), np.sin(ph0)
+    turn = np.where(cp0 < 0, -r, r)  # metres per radian of heading: negative upside down
+    th = np.where(horiz, th0 + d / turn, th0)
+    ph = np.where(vert, ph0 + d / r, ph0)
     step = np.empty_like(p0)
     # straight: d * e_s
     step[:, 0] = d * ct0 * cp0
     step[:, 1] = d * st0 * cp0
     step[:, 2] = d * sp0
-    # horizontal arc (a helix when phi != 0)
-    hx = r * cp0 * (np.sin(th) - st0)
-    hy = -r * cp0 * (np.cos(th) - ct0)
+    # horizontal arc (a helix when phi != 0), toward e_l whichever way up
+    hx = turn * cp0 * (np.sin(th) - st0)
+    hy = -turn * cp0 * (np.cos(th) - ct0)
     # vertical arc
     dv = r * (np.sin(ph) - sp0)
     vz = -r * (np.cos(ph) - cp0)
@@ -148,14 +152,18 @@ class Centreline:
         return _along(st.p[i], st.theta[i], st.phi[i], s - st.s[i], st.radius[i], st.vertical[i])
 
     def curvature(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Signed lateral and normal curvature (1/m) at ``s``; a helix gets cos(phi)/r."""
+        """Signed lateral and normal curvature (1/m) at ``s``; a helix gets |cos(phi)|/r.
+
+        A horizontal arc curves toward e_l (upside down too, where its heading turns the
+        other way), so its lateral curvature has the radius's sign.
+        """
         s = np.atleast_1d(np.asarray(s, dtype=float))
         i = self.segment_index(s)
         st = self._starts
         radius = st.radius[i]
         inv = np.divide(1.0, radius, out=np.zeros_like(radius), where=radius != 0)
         _, _, phi = self.evaluate(s)
-        kappa_l = np.where(st.vertical[i], 0.0, inv * np.cos(phi))
+        kappa_l = np.where(st.vertical[i], 0.0, inv * np.abs(np.cos(phi)))
         kappa_n = np.where(st.vertical[i], inv, 0.0)
         return kappa_l, kappa_n
 
