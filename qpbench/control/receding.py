@@ -164,13 +164,20 @@ class RecedingController:
 
     def _well_formed(self, result: SolveResult) -> SolveResult:
         """The result, or an error result when its vectors have the wrong shape or type."""
-        for name, v, shape in (("x", result.x, self._n_shape), ("y", result.y, self._m_shape)):
-            if v is not None and not _float_vector(v, shape):
-                got = getattr(v, "shape", type(v).__name__)
-                message = f"malformed {name}: {got}, expected ({shape[0]},) floats"
-                return replace(result, status=Status.ERROR, x=None, y=None, solver_time_s=None,
-                               message=message)
-        return result
+        x, y = result.x, result.y
+        if ((x is None or _float_vector(x, self._n_shape))
+                and (y is None or _float_vector(y, self._m_shape))):
+            return result  # the per-step path
+        return self._malformed(result)
+
+    def _malformed(self, result: SolveResult) -> SolveResult:
+        """An error result naming the first of the result's vectors that does not fit."""
+        checks = (("x", result.x, self._n_shape), ("y", result.y, self._m_shape))
+        name, v, shape = next(c for c in checks if c[1] is not None
+                              and not _float_vector(c[1], c[2]))
+        got = getattr(v, "shape", type(v).__name__)
+        return replace(result, status=Status.ERROR, x=None, y=None, solver_time_s=None,
+                       message=f"malformed {name}: {got}, expected ({shape[0]},) floats")
 
 
 _FLOAT64 = np.dtype(np.float64)

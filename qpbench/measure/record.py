@@ -14,6 +14,7 @@ from qpbench.measure.residuals import Residuals
 from qpbench.solvers import SolveResult
 
 _NAN = float("nan")
+_new = tuple.__new__
 _NO_ACCURACY = (_NAN,) * len(Residuals._fields)
 
 
@@ -22,7 +23,7 @@ class SolveRecord(NamedTuple):
 
     step: int
     status: str
-    """The backend's status (:class:`~qpbench.solvers.Status` value), before the check."""
+    """The backend's status (a :class:`~qpbench.solvers.Status`, which is its text)."""
     ok: bool
     """Whether the harness accepted the answer (``reason`` is empty)."""
     reason: str
@@ -54,11 +55,11 @@ class SolveRecord(NamedTuple):
     ) -> SolveRecord:
         """The record of one solve; NaN accuracy where the backend gave no solution."""
         solver_time = _NAN if result.solver_time_s is None else result.solver_time_s
-        return cls._make((
-            step, result.status.value, not reason, reason, streak, result.iterations,
+        # one is made per closed-loop step: built as the tuple it is, without _make's checks
+        return _new(cls, (
+            step, result.status, not reason, reason, streak, result.iterations,
             result.setup_ns, result.update_ns, result.solve_ns, call_ns, overhead_ns,
-            solver_time, *(_NO_ACCURACY if res is None else res),
-        ))
+            solver_time) + (_NO_ACCURACY if res is None else res))
 
 
 SOLVE_FIELDS = SolveRecord._fields

@@ -33,8 +33,12 @@ from qpbench.solvers.profiles import accept_tolerance, check_profile, profile_se
 MODES = ("cold", "warm", "hot")
 
 
-class Status(enum.Enum):
-    """Outcome of one solve, as the backend reports it (before the harness checks it)."""
+class Status(str, enum.Enum):
+    """Outcome of one solve, as the backend reports it (before the harness checks it).
+
+    Each member is also its value as text (``Status.SOLVED == "solved"``, and ``str`` of it
+    is ``"solved"``), so a solve record keeps the member itself and files get the text.
+    """
 
     SOLVED = "solved"
     INACCURATE = "inaccurate"
@@ -46,6 +50,9 @@ class Status(enum.Enum):
     NOT_FOUND = "not_found"
     """No solution, and no reason given (the generic path: qpsolvers says only that)."""
     ERROR = "error"
+
+    def __str__(self) -> str:
+        return self.value
 
 
 @dataclass(frozen=True)
