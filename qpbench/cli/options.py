@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from typing import Any
 
 from qpbench.errors import UsageError
-from qpbench.solvers import available, resolve
+from qpbench.solvers import available, backend_class, resolve
 
 
 def choices(text: str, allowed: tuple[str, ...] | list[str], what: str) -> list[str]:
@@ -32,14 +33,32 @@ def solvers(text: str) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def positive_float(text: str) -> float:
-    """A positive finite number (an argparse type)."""
+MAX_WAIT_S = (2**31 - 1) // 1000
+"""The longest timeout, in seconds: the operating system's wait (``poll``) counts
+milliseconds in a C ``int``, and a longer one fails only when the wait begins."""
+
+
+def _number(text: str) -> float:
     try:
-        value = float(text)
+        return float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+
+
+def positive_float(text: str) -> float:
+    """A positive finite number (an argparse type)."""
+    value = _number(text)
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
+
+
+def timeout_s(text: str) -> float:
+    """A positive finite number of seconds, at most :data:`MAX_WAIT_S` (an argparse type)."""
+    value = positive_float(text)
+    if value > MAX_WAIT_S:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_WAIT_S} s (the longest wait "
+                                         f"the system takes), got {text}")
     return value
 
 
@@ -52,6 +71,18 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
+
+
+def int_up_to(most: int, why: str) -> Callable[[str], int]:
+    """An argparse type: a whole number from 1 to ``most``; ``why`` explains the limit."""
+
+    def parse(text: str) -> int:
+        value = positive_int(text)
+        if value > most:
+            raise argparse.ArgumentTypeError(f"must be at most {most} ({why}), got {value}")
+        return value
+
+    return parse
 
 
 def setting_value(text: str) -> Any:
@@ -71,7 +102,11 @@ def setting_value(text: str) -> Any:
 
 
 def settings(pairs: list[str]) -> dict[str, dict[str, Any]]:
-    """``SOLVER.SETTING=VALUE`` pairs, per canonical backend name."""
+    """``SOLVER.SETTING=VALUE`` pairs, per canonical backend name, each checked by its solver.
+
+    Every setting is judged before any work (its name, type and range, by the solver's
+    own settings and validation: :meth:`~qpbench.solvers.Backend.check_settings`).
+    """
     out: dict[str, dict[str, Any]] = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
@@ -79,4 +114,6 @@ def settings(pairs: list[str]) -> dict[str, dict[str, Any]]:
         if not sep or not dot or not solver or not name:
             raise UsageError(f"--set takes SOLVER.SETTING=VALUE, got '{pair}'")
         out.setdefault(resolve(solver), {})[name] = setting_value(value)
+    for solver, values in out.items():
+        backend_class(solver).check_settings(values)
     return out

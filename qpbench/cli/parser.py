@@ -22,6 +22,11 @@ DESCRIPTION = "The ``qpbench`` command: thin argparse subcommands over the libra
 """The first line of ``qpbench --help``."""
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track", "sweep")
 """The subcommands; any other first argument is an option of ``run``, the default."""
+MAX_HORIZON = 1000
+"""The longest horizon: 50 s ahead (the paper's is 30 steps, 1.5 s); far longer ones
+build QPs that no longer fit in memory, found only when the case starts."""
+MAX_SAFE_SET_POINTS = 10_000
+"""The most safe-set points: 500 s of one lap's states (the paper takes 60)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,9 +76,9 @@ def _add_modes_profiles(parser: argparse.ArgumentParser) -> None:
 def _add_timeouts(parser: argparse.ArgumentParser, case_help: str, solve_help: str) -> None:
     """``--case-timeout S`` and ``--solve-timeout S``; each help gets its default appended."""
     case_s, solve_s = DEFAULTS.case_timeout_s, DEFAULTS.solve_limit_s
-    parser.add_argument("--case-timeout", type=opt.positive_float, default=case_s,
+    parser.add_argument("--case-timeout", type=opt.timeout_s, default=case_s,
                         metavar="S", help=f"{case_help} (default {case_s:g})")
-    parser.add_argument("--solve-timeout", type=opt.positive_float, default=solve_s,
+    parser.add_argument("--solve-timeout", type=opt.timeout_s, default=solve_s,
                         metavar="S", help=f"{solve_help} (default {solve_s:g})")
 
 
@@ -105,10 +110,13 @@ def _add_run_cases(run: argparse.ArgumentParser) -> None:
     run.add_argument("--track", default=d.track, help="a bundled track name or a TOML file")
     run.add_argument("--laps", type=opt.positive_int, default=d.laps,
                      help=f"LMPC laps (default {d.laps})")
-    run.add_argument("--horizon", type=opt.positive_int, default=d.horizon, metavar="N",
-                     help=f"MPC and LMPC horizon (default {d.horizon})")
-    run.add_argument("--safe-set-points", type=opt.positive_int, default=d.safe_set_points,
-                     metavar="K", help=f"LMPC's K_SS (default {d.safe_set_points})")
+    run.add_argument("--horizon", type=opt.int_up_to(MAX_HORIZON, "steps of 50 ms: 50 s ahead"),
+                     default=d.horizon, metavar="N",
+                     help=f"MPC and LMPC horizon, 1 to {MAX_HORIZON} (default {d.horizon})")
+    run.add_argument("--safe-set-points", default=d.safe_set_points, metavar="K",
+                     type=opt.int_up_to(MAX_SAFE_SET_POINTS, "states of one lap, 50 ms apart"),
+                     help=f"LMPC's K_SS, 1 to {MAX_SAFE_SET_POINTS} "
+                          f"(default {d.safe_set_points})")
     _add_modes_profiles(run)
     run.add_argument("--constraints", default=forms,
                      help=f"track constraint form(s): paper, safe (default {forms})")
@@ -155,6 +163,8 @@ def _add_replay(sub: _Subparsers) -> None:
                      help="times the sequence is solved (default 2)")
     _add_settings(rep)
     _add_out_dir(rep, "qpbench-replay")
+    rep.add_argument("--overwrite", action="store_true",
+                     help="replace a replay already in --out (replay.json, replay.csv)")
 
 
 def _add_report(sub: _Subparsers) -> None:

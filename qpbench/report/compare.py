@@ -14,9 +14,11 @@ case for the median call time, the p99 call time and the last lap time.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from qpbench.errors import ConfigError
 from qpbench.report.choice import call_ms
 
 
@@ -32,9 +34,23 @@ def _laps(case: dict[str, Any]) -> list[float]:
     return [lap["lap_time_s"] for lap in case["laps"]]
 
 
+def check_tolerances(max_slowdown: float, lap_tol: float, iter_tol: float) -> None:
+    """Raise :class:`ConfigError` for a limit that is not finite, or out of its range.
+
+    A NaN compares false with everything, so a NaN tolerance would pass every change: it
+    is refused here, with infinities and negative values (and a slowdown limit of 0).
+    """
+    for option, value, least in (("--max-slowdown", max_slowdown, None),
+                                 ("--lap-tol", lap_tol, 0.0), ("--iter-tol", iter_tol, 0.0)):
+        if not math.isfinite(value) or (value < least if least is not None else value <= 0):
+            wanted = "a positive" if least is None else "at least 0 and"
+            raise ConfigError(f"{option} must be {wanted} finite, got {value}")
+
+
 def compare(base: dict[str, Any], new: dict[str, Any], max_slowdown: float = 1.25,
             timing: bool = True, lap_tol: float = 0.0, iter_tol: float = 0.0) -> Comparison:
-    """Compare every case of ``base`` with the same case in ``new``."""
+    """Compare every case of ``base`` with the same case in ``new`` (limits checked first)."""
+    check_tolerances(max_slowdown, lap_tol, iter_tol)
     out = Comparison()
     new_cases = {c["id"]: c for c in new["cases"]}
     for b in base["cases"]:

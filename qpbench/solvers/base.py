@@ -29,6 +29,7 @@ import numpy as np
 from formulations.qp import QPUpdate, SparseQP, WarmStart
 from qpbench.errors import ConfigError, Unsupported
 from qpbench.solvers.profiles import accept_tolerance, check_profile, profile_settings
+from qpbench.solvers.settings import blame, check_values
 
 MODES = ("cold", "warm", "hot")
 
@@ -135,7 +136,7 @@ class Backend(ABC):
                               f"(it supports {', '.join(self.capabilities.modes)})")
         check_profile(self.profile)
         merged = self.effective_settings(self.profile, self.settings)
-        self.check_settings(merged)
+        check_values(self.name, merged, self.settings_object())  # cheap; no solver setup
         self.solver_settings = merged
 
     @classmethod
@@ -159,9 +160,33 @@ class Backend(ABC):
         """The solver's version string."""
 
     @classmethod
-    @abstractmethod
+    def settings_object(cls) -> Any:
+        """A fresh settings object of the solver, holding its defaults (None: not known).
+
+        Its public attributes are the settings the solver has; their values give each
+        setting's type and sign (:mod:`qpbench.solvers.settings`).
+        """
+        return None
+
+    @classmethod
+    def rejects(cls, settings: dict[str, Any]) -> str | None:
+        """Why the solver's own validation refuses ``settings``, or None when it takes them.
+
+        A backend whose solver checks its settings when it sets a problem up asks it here,
+        on :func:`~qpbench.solvers.settings.tiny_qp`; the base class asks nothing.
+        """
+        return None
+
+    @classmethod
     def check_settings(cls, settings: dict[str, Any]) -> None:
-        """Raise :class:`ConfigError` for a setting the solver does not know."""
+        """Raise :class:`ConfigError` for a setting or value the solver does not take.
+
+        Names, types and signs are judged against :meth:`settings_object`, then the
+        solver's own validation (:meth:`rejects`) judges the values, with the pinned ones.
+        Run it once before any work: it sets a one-variable problem up.
+        """
+        check_values(cls.name, settings, cls.settings_object())
+        blame(cls.name, settings, cls.pinned, cls.rejects)
 
     def _convert(self) -> None:
         """Convert ``self.qp`` to the solver's form ahead of a setup (untimed)."""
@@ -218,10 +243,3 @@ def timed(fn: Any, *args: Any, **kwargs: Any) -> tuple[Any, int]:
     t0 = time.perf_counter_ns()
     value = fn(*args, **kwargs)
     return value, time.perf_counter_ns() - t0
-
-
-def reject_unknown(name: str, settings: dict[str, Any], known: set[str]) -> None:
-    """Raise :class:`ConfigError` naming the first unknown setting."""
-    unknown = sorted(set(settings) - known)
-    if unknown:
-        raise ConfigError(f"{name}: unknown setting(s) {', '.join(unknown)}")

@@ -21,7 +21,8 @@ import numpy as np
 
 from formulations.qp import QPUpdate, WarmStart
 from formulations.split import RowStack
-from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, reject_unknown, timed
+from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, timed
+from qpbench.solvers.settings import assign, captured_output, reason_of, tiny_qp
 
 _STATUS = {
     "Solved": Status.SOLVED,
@@ -56,10 +57,22 @@ class ClarabelBackend(Backend):
         return str(clarabel.__version__)
 
     @classmethod
-    def check_settings(cls, settings: dict[str, Any]) -> None:
-        """Reject settings Clarabel does not have."""
-        known = {a for a in dir(clarabel.DefaultSettings()) if not a.startswith("_")}
-        reject_unknown(cls.name, settings, known)
+    def settings_object(cls) -> Any:
+        """Clarabel's ``DefaultSettings``."""
+        return clarabel.DefaultSettings()
+
+    @classmethod
+    def rejects(cls, settings: dict[str, Any]) -> str | None:
+        """Clarabel's check of its settings when a solver is built ("Bad settings"), or None."""
+        P, q, A, _, u = tiny_qp()
+        obj = clarabel.DefaultSettings()
+        with captured_output():
+            try:
+                assign(obj, settings)
+                clarabel.DefaultSolver(P, q, A, u, [clarabel.NonnegativeConeT(1)], obj)
+            except Exception as exc:  # the solver's judgement, whatever it raises
+                return reason_of(exc)
+        return None
 
     def _setup(self) -> None:
         qp = self.qp
@@ -71,8 +84,7 @@ class ClarabelBackend(Backend):
         self._lo = inequality[self._finite[0][inequality]]
         self._stack = RowStack(qp.A, [(eq, 1.0), (self._up, 1.0), (self._lo, -1.0)])
         settings = clarabel.DefaultSettings()
-        for key, value in self.solver_settings.items():
-            setattr(settings, key, value)
+        assign(settings, self.solver_settings)
         inequalities = self._up.size + self._lo.size
         cones = [clarabel.ZeroConeT(eq.size), clarabel.NonnegativeConeT(inequalities)]
         self._solver = clarabel.DefaultSolver(

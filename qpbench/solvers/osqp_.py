@@ -8,13 +8,14 @@ import numpy as np
 import osqp
 
 from formulations.qp import QPUpdate, WarmStart
-from qpbench.solvers.base import (
-    Backend,
-    Capabilities,
-    SolveResult,
-    Status,
-    reject_unknown,
-    timed,
+from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, timed
+from qpbench.solvers.settings import (
+    captured_output,
+    defaults_of,
+    first_line,
+    reason_of,
+    solver_values,
+    tiny_qp,
 )
 
 _STATUS = {
@@ -28,11 +29,6 @@ _STATUS = {
     "dual infeasible inaccurate": Status.DUAL_INFEASIBLE,
     "problem non convex": Status.NUMERICAL,
 }
-
-
-def _known_settings() -> set[str]:
-    settings = osqp.OSQP().ext.OSQPSettings()
-    return {a for a in dir(settings) if not a.startswith("_")}
 
 
 class OSQPBackend(Backend):
@@ -54,14 +50,33 @@ class OSQPBackend(Backend):
         return str(osqp.__version__)
 
     @classmethod
-    def check_settings(cls, settings: dict[str, Any]) -> None:
-        """Reject settings OSQP does not have."""
-        reject_unknown(cls.name, settings, _known_settings())
+    def settings_object(cls) -> Any:
+        """OSQP's settings with its defaults (``osqp_set_default_settings``)."""
+        ext = osqp.OSQP().ext
+        settings = ext.OSQPSettings()
+        ext.osqp_set_default_settings(settings)
+        return settings
+
+    @classmethod
+    def rejects(cls, settings: dict[str, Any]) -> str | None:
+        """OSQP's ``validate_settings`` at setup: its printed reason, or None."""
+        values = solver_values(settings, defaults_of(cls.settings_object()))
+        with captured_output() as said:
+            try:
+                osqp.OSQP().setup(*tiny_qp(), **values)
+            except Exception as exc:  # the solver's judgement, whatever it raises
+                failure: Exception | None = exc
+            else:
+                failure = None
+        if failure is None:
+            return None
+        return first_line(said.text) or reason_of(failure)
 
     def _setup(self) -> None:
         qp = self.qp
+        values = solver_values(self.solver_settings, defaults_of(self.settings_object()))
         self._solver = osqp.OSQP()
-        self._solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **self.solver_settings)
+        self._solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **values)
 
     def _update(self, update: QPUpdate) -> None:
         self._solver.update(

@@ -9,14 +9,8 @@ import piqp
 
 from formulations.qp import QPUpdate, WarmStart
 from formulations.split import Split
-from qpbench.solvers.base import (
-    Backend,
-    Capabilities,
-    SolveResult,
-    Status,
-    reject_unknown,
-    timed,
-)
+from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, timed
+from qpbench.solvers.settings import assign, captured_output, first_line, tiny_qp
 
 _STATUS = {
     "PIQP_SOLVED": Status.SOLVED,
@@ -49,10 +43,27 @@ class PIQPBackend(Backend):
         return str(piqp.__version__)
 
     @classmethod
-    def check_settings(cls, settings: dict[str, Any]) -> None:
-        """Reject settings PIQP does not have."""
-        known = {a for a in dir(piqp.SparseSolver().settings) if not a.startswith("_")}
-        reject_unknown(cls.name, settings, known)
+    def settings_object(cls) -> Any:
+        """The settings of a fresh ``SparseSolver``."""
+        return piqp.SparseSolver().settings
+
+    @classmethod
+    def rejects(cls, settings: dict[str, Any]) -> str | None:
+        """PIQP's check of its settings, which a solve of a trivial QP reports.
+
+        ``PIQP_INVALID_SETTINGS`` for a value out of range; ``PIQP_UNSOLVED`` when the
+        setup refused them (a ``kkt_solver`` the sparse solver lacks), with its printed
+        reason.
+        """
+        P, q, G, _, u = tiny_qp()
+        solver = piqp.SparseSolver()
+        with captured_output() as said:
+            assign(solver.settings, settings)
+            solver.setup(P, q, None, None, G, None, u, None, None)
+            status = str(solver.solve()).split(".")[-1]
+        if status not in ("PIQP_INVALID_SETTINGS", "PIQP_UNSOLVED"):
+            return None
+        return status if status == "PIQP_INVALID_SETTINGS" else first_line(said.text) or status
 
     def _setup(self) -> None:
         if not hasattr(self, "_split"):
@@ -60,8 +71,7 @@ class PIQPBackend(Backend):
         s = self._split.split(self.qp)
         self._s = s
         solver = piqp.SparseSolver()
-        for key, value in self.solver_settings.items():
-            setattr(solver.settings, key, value)
+        assign(solver.settings, self.solver_settings)
         solver.setup(s.P, s.q, s.A_eq, s.b, s.G, s.h_l, s.h_u, s.x_l, s.x_u)
         self._solver = solver
 

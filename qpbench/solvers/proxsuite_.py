@@ -30,8 +30,8 @@ import proxsuite
 
 from formulations.qp import QPUpdate, WarmStart
 from formulations.split import RowStack
-from qpbench.errors import ConfigError
-from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, reject_unknown, timed
+from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, timed
+from qpbench.solvers.settings import assign
 
 proxqp = proxsuite.proxqp
 
@@ -63,15 +63,9 @@ class ProxsuiteBackend(Backend):
         return str(proxsuite.__version__)
 
     @classmethod
-    def check_settings(cls, settings: dict[str, Any]) -> None:
-        """Reject settings ProxQP does not have, and initial guesses it does not know."""
-        known = {a for a in dir(proxqp.sparse.QP(1, 0, 0).settings) if not a.startswith("_")}
-        reject_unknown(cls.name, settings, known)
-        guess = settings.get("initial_guess")
-        if guess is not None and not hasattr(proxqp.InitialGuess, str(guess)):
-            names = [n for n in dir(proxqp.InitialGuess) if n.isupper()]
-            raise ConfigError(f"proxsuite: unknown initial_guess {guess!r} "
-                              f"(choose from {', '.join(names)})")
+    def settings_object(cls) -> Any:
+        """The settings of a fresh sparse QP (ProxQP validates none of them itself)."""
+        return proxqp.sparse.QP(1, 0, 0).settings
 
     def _setup(self) -> None:
         qp = self.qp
@@ -83,10 +77,7 @@ class ProxsuiteBackend(Backend):
         self._A.refresh(qp.A.data)
         self._C.refresh(qp.A.data)
         solver = proxqp.sparse.QP(qp.n, self._eq_rows.size, self._in_rows.size)
-        for key, value in self.solver_settings.items():
-            if key == "initial_guess":
-                value = getattr(proxqp.InitialGuess, str(value))
-            setattr(solver.settings, key, value)
+        assign(solver.settings, self.solver_settings)  # initial_guess by its name
         self._cold_guess = solver.settings.initial_guess
         self._rescale = bool(solver.settings.update_preconditioner)
         """Whether ``update`` re-derives the preconditioner (ProxQP's update reads no setting)."""

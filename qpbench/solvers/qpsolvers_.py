@@ -24,6 +24,7 @@ import qpsolvers
 from formulations.qp import QPUpdate, WarmStart
 from formulations.split import Split, to_qpsolvers
 from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, timed
+from qpbench.solvers.settings import captured_output, defaults_of, reason_of, solver_values, tiny_qp
 
 PREFIX = "qpsolvers:"
 WARM_START = frozenset({"cvxopt", "hpipm", "kvxopt", "nppro", "osqp", "pdhcg", "proxqp",
@@ -112,13 +113,41 @@ class QpsolversBackend(Backend):
         return f"{own} (qpsolvers {qpsolvers.__version__})"
 
     @classmethod
-    def check_settings(cls, settings: dict[str, Any]) -> None:
-        """The native twin's check; without one, the solver itself judges its settings."""
+    def settings_object(cls) -> Any:
+        """The native twin's settings object; without a twin, none is known."""
+        return None if cls.twin is None else cls.twin.settings_object()
+
+    @classmethod
+    def rejects(cls, settings: dict[str, Any]) -> str | None:
+        """The twin's validation, then a one-variable QP through ``qpsolvers.solve_problem``.
+
+        qpsolvers hands the settings to the solver's own call, which may take fewer than
+        the solver's settings object has, or check them itself: whatever it raises is why.
+        """
         if cls.twin is not None:
-            cls.twin.check_settings(settings)
+            reason = cls.twin.rejects(settings)
+            if reason is not None:
+                return reason
+        P, q, G, _, h = tiny_qp()
+        problem = qpsolvers.Problem(P if cls.capabilities.sparse else P.toarray(), q,
+                                    G if cls.capabilities.sparse else G.toarray(), h)
+        with captured_output(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                qpsolvers.solve_problem(problem, cls.solver, **cls._solver_kwargs(settings))
+            except Exception as exc:  # the solver's judgement, whatever it raises
+                return reason_of(exc)
+        return None
+
+    @classmethod
+    def _solver_kwargs(cls, settings: dict[str, Any]) -> dict[str, Any]:
+        """``settings`` as the solver takes them (enum members by name, as the twin has them)."""
+        obj = cls.settings_object()
+        return settings if obj is None else solver_values(settings, defaults_of(obj))
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        self._kwargs = self._solver_kwargs(self.solver_settings)
         self._split = Split(self.qp, boxes=self.solver not in BOXES_AS_ROWS)
         self._initvals: np.ndarray | None = None
 
@@ -147,7 +176,7 @@ class QpsolversBackend(Backend):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # qpsolvers' notes on conversions and initvals
             solution, ns = timed(qpsolvers.solve_problem, self._problem, self.solver,
-                                 initvals=self._initvals, **self.solver_settings)
+                                 initvals=self._initvals, **self._kwargs)
         if not solution.found or solution.x is None:
             return SolveResult(Status.NOT_FOUND, None, None, -1, solve_ns=ns,
                                message=f"{self.solver}: no solution found")
