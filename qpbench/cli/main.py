@@ -66,7 +66,7 @@ def _replay(args: argparse.Namespace, argv: list[str]) -> int:
     return run_replay(args.trace, args.out, argv, opt.solvers(args.solvers),
                       opt.choices(args.modes, MODES, "modes"),
                       opt.choices(args.profiles, PROFILES, "profiles"),
-                      opt.settings(args.set), args.repeats, print)
+                      opt.settings(args.set), args.repeats, print, overwrite=args.overwrite)
 
 
 def _sweep(args: argparse.Namespace, argv: list[str]) -> int:

@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 from threadpoolctl import threadpool_limits
 
+from qpbench import __version__
 from qpbench.cli import options as opt
 from qpbench.cli.progress import OnLap, RunProgress
 from qpbench.control.scenario import CONSTRAINTS, World
 from qpbench.errors import UsageError
-from qpbench.measure.replay import run_replay
-from qpbench.measure.trace import TraceRecorder
+from qpbench.measure.replay import REPLAY_FILES, run_replay
 from qpbench.report.markdown import write_report
 from qpbench.results.files import ResultsWriter, metadata
+from qpbench.results.inputs import check_unchanged, run_inputs
+from qpbench.results.outdir import check_dir_target, check_fresh, check_target, claim
 from qpbench.run.cases import CONTROLLERS, Case, RunOptions, plan_cases
 from qpbench.run.flight import run_case
 from qpbench.run.isolation import run_isolated, run_parallel
@@ -24,6 +26,11 @@ from qpbench.solvers import MODES, PROFILES, backend_class
 from qpbench.world.sim import LapLimits
 from qpbench.world.track import Track
 from qpbench.world.track_file import load_track
+
+TRACE_NAME = "mpc.trace.npz"
+"""The replay case's QP sequence, in the run's directory."""
+REPLAYED = "replayed"
+"""The key of ``meta`` that says the run's replay ran to its end."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +45,11 @@ class Plan:
     versions: dict[str, str]
     track: Track
 
+    @property
+    def replay_case(self) -> Case | None:
+        """The case whose QPs the run replays across its backends: its MPC lap."""
+        return next((c for c in self.cases if c.controller == "mpc"), None)
+
 
 def plan(args: argparse.Namespace) -> Plan:
     """Check every option; the cases to run."""
@@ -46,12 +58,10 @@ def plan(args: argparse.Namespace) -> Plan:
     modes = opt.choices(args.modes, MODES, "modes")
     profiles = opt.choices(args.profiles, PROFILES, "profiles")
     forms = opt.choices(args.constraints, CONSTRAINTS, "constraints")
-    settings = opt.settings(args.set)
+    settings = opt.settings(args.set)  # each checked by its solver
     track = load_track(args.track)
     needs_solver = any(c != "lqr" for c in controllers)
     versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
-    for name, values in settings.items():
-        backend_class(name).check_settings(values)
     cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
                        track.name)
     solver_cases = [c for c in cases if c.solver is not None]
@@ -62,20 +72,32 @@ def plan(args: argparse.Namespace) -> Plan:
 
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
-    """Run the experiment the options describe; 0 when it ran to its end."""
+    """Run the experiment the options describe; 0 when it ran to its end.
+
+    Every output location is claimed and checked before the first case
+    (:mod:`qpbench.results.outdir`): ``--out`` is locked for the whole run.
+    """
     p = plan(args)
+    with claim(args.out):
+        if args.record is not None:
+            resuming = args.resume is not None  # its recorded case may have finished
+            check_target(args.record, "--record", replace=args.overwrite or resuming)
+        check_dir_target(args.out / "figures", "the report's figures directory")
+        writer = _writer(args, argv, p)
+        _run_cases(args, p, writer)
+        _replay_and_report(args, argv, p, writer)
+    return 0
+
+
+def _run_cases(args: argparse.Namespace, p: Plan, writer: ResultsWriter) -> None:
+    """Fly every case not finished yet, each saved as it ends."""
     world = World(p.track, args.horizon, args.safe_set_points)
-    writer = _writer(args, argv, p.versions, p.track)
     options = RunOptions(laps=args.laps, settings=p.settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
                          budget_ms=args.budget_ms, solve_limit_s=args.solve_timeout)
-    replay_case = next((c for c in p.cases if c.controller == "mpc"), None)
     progress = RunProgress(args.quiet)
-    todo = _todo(args, p.cases, writer.finished, options, replay_case)
-    done = _CaseDone(args, writer, progress, replay_case)
-    _fly(args, world, todo, progress, done)
-    _replay_and_report(args, argv, p, writer, done)
-    return 0
+    todo = _todo(args, p.cases, writer.finished, options, p.replay_case)
+    _fly(args, world, todo, progress, _CaseDone(args, writer, progress, p.replay_case))
 
 
 def _todo(args: argparse.Namespace, cases: list[Case], finished: set[str], options: RunOptions,
@@ -99,20 +121,22 @@ class _CaseDone:
     writer: ResultsWriter
     progress: RunProgress
     replay_case: Case | None
-    replayed: list[TraceRecorder] = field(default_factory=list)
-    """The recorded QP sequence of ``replay_case``, once it has flown with one."""
 
     def __call__(self, case: Case, run: Any) -> None:
-        """Save ``run``, the outcome of ``case``, and the traces the options ask for."""
-        self.writer.add(run.entry, run.rows, run.traces)
-        self.progress.say(_case_line(run.entry))
+        """Save ``run``, the outcome of ``case``, and the traces the options ask for.
+
+        The traces are written before the case's results, so that a case that counts
+        as finished always has its traces (an interruption between the two flies it again).
+        """
         record = self.args.record
         if run.recorder is not None and record is not None:
             run.recorder.save(record, _case_meta(run.entry))
-            self.progress.say(f"recorded {len(run.recorder.updates)} QPs in {record}")
         if case == self.replay_case and run.recorder is not None and run.recorder.updates:
-            run.recorder.save(self.args.out / "mpc.trace.npz", _case_meta(run.entry))
-            self.replayed.append(run.recorder)
+            run.recorder.save(self.args.out / TRACE_NAME, _case_meta(run.entry))
+        self.writer.add(run.entry, run.rows, run.traces)
+        self.progress.say(_case_line(run.entry))
+        if run.recorder is not None and record is not None:
+            self.progress.say(f"recorded {len(run.recorder.updates)} QPs in {record}")
 
 
 def _fly(args: argparse.Namespace, world: World, todo: list[tuple[Case, RunOptions]],
@@ -128,31 +152,45 @@ def _fly(args: argparse.Namespace, world: World, todo: list[tuple[Case, RunOptio
 
 
 def _replay_and_report(args: argparse.Namespace, argv: list[str], p: Plan,
-                       writer: ResultsWriter, done: _CaseDone) -> None:
-    """Say what was written, replay the MPC lap's QPs across the backends, write the report."""
+                       writer: ResultsWriter) -> None:
+    """Say what was written, replay the MPC lap's QPs across the backends, write the report.
+
+    The replay runs once the replay case has finished with a trace, unless the run's
+    metadata says it ran to its end: a run resumed after an interruption during its
+    replay replays again. Its files are the run's own, in the run's own directory.
+    """
     print(f"wrote {writer.results_path}, {args.out / 'solves.csv'} and {args.out / 'laps.npz'}")
-    if done.replayed and args.replay and done.replay_case is not None:
-        print(f"replaying the {len(done.replayed[0].updates)} QPs of {done.replay_case.id} "
-              "with every backend of the run")
-        run_replay(args.out / "mpc.trace.npz", args.out, argv, p.solvers, p.modes, p.profiles,
-                   p.settings, repeats=1, say=print)
+    case, trace = p.replay_case, args.out / TRACE_NAME
+    if (args.replay and case is not None and case.id in writer.finished and trace.is_file()
+            and not writer.meta.get(REPLAYED)):
+        print(f"replaying the QPs of {case.id} with every backend of the run")
+        run_replay(trace, args.out, argv, p.solvers, p.modes, p.profiles, p.settings,
+                   repeats=1, say=print, claimed=True)
+        writer.meta[REPLAYED] = True
+        writer.save()
     print(f"report: {write_report(args.out)}")
 
 
-def _writer(args: argparse.Namespace, argv: list[str], versions: dict[str, str],
-            track: Track) -> ResultsWriter:
-    """A writer for a new run, or one that goes on with the run being resumed."""
+def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter:
+    """A writer for a new run, or one that goes on with the run being resumed.
+
+    A new run's (empty) results are written at once, so that ``--out`` holds this run's
+    results from its start: an interruption before its first case leaves a run to resume.
+    """
+    track = p.track.as_data()
     if args.resume is not None:
         writer = ResultsWriter.resume(args.out, SOLVES_COLUMNS)
+        check_unchanged(writer.meta, track, p.versions, __version__, str(args.out))
         writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
         return writer
-    if (args.out / "results.json").exists() and not args.overwrite:
-        raise UsageError(f"'{args.out}' already holds a run's results: --resume "
-                             f"{args.out} finishes it, --overwrite replaces it")
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track.as_data(),
+    check_fresh(args.out, args.overwrite, (TRACE_NAME, *REPLAY_FILES))
+    meta = {**metadata(["qpbench", *argv], p.versions), "threads": 1, "track": track,
+            "inputs": run_inputs(track, args.track),
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
             "solve_timeout_s": None if args.in_process else args.solve_timeout}
-    return ResultsWriter(args.out, meta, SOLVES_COLUMNS)
+    writer = ResultsWriter(args.out, meta, SOLVES_COLUMNS)
+    writer.save()
+    return writer
 
 
 def _run_one(args: argparse.Namespace, world: World, case: Case, options: RunOptions,

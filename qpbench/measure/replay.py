@@ -24,6 +24,7 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,9 +39,12 @@ from qpbench.measure.residuals import ResidualChecker
 from qpbench.measure.stats import collector_paused
 from qpbench.measure.trace import Trace, load_trace
 from qpbench.results.files import metadata
+from qpbench.results.outdir import Claim, claim
 from qpbench.solvers import SolveResult, Status, backend_class, make_backend
 
 REFERENCE_SOLVERS = ("piqp", "clarabel")
+REPLAY_FILES = ("replay.json", "replay.csv")
+"""What a replay writes in its directory."""
 CHUNK = 50
 """QPs one combination solves before the next takes its turn, within a repeat."""
 WRITE_EVERY_S = 60.0
@@ -155,32 +159,52 @@ def _row(trace: Trace, ref: Reference, checker: ResidualChecker, tol: float, k: 
 def run_replay(
     trace_path: Path, out: Path, argv: list[str], solvers: list[str], modes: list[str],
     profiles: list[str], settings: dict[str, dict[str, Any]], repeats: int,
-    say: Callable[[str], None],
+    say: Callable[[str], None], *, overwrite: bool = False, claimed: bool = False,
 ) -> int:
-    """``qpbench replay``: every combination, written as it goes; ``say`` reports."""
+    """``qpbench replay``: every combination, written as it goes; ``say`` reports.
+
+    ``out`` is claimed for the replay (:func:`~qpbench.results.outdir.claim`), and a
+    replay already in it is kept unless ``overwrite``; a caller that holds ``out``
+    already (a run replaying its own lap into its own directory) says ``claimed``.
+    """
     trace = load_trace(trace_path)
     versions = {name: backend_class(name).version() for name in solvers}
     for name, values in settings.items():
         backend_class(name).check_settings(values)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ResultsError(f"cannot create output directory '{out}': {exc}") from exc
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "trace": trace.case,
-            "qps": len(trace), "repeats": repeats}
+    with nullcontext() if claimed else _claim(out, overwrite):
+        meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "trace": trace.case,
+                "qps": len(trace), "repeats": repeats}
+        _replay_all(trace, out, meta, list(itertools.product(solvers, modes, profiles)),
+                    settings, repeats, say)
+    say(f"wrote {out / 'replay.json'} and {out / 'replay.csv'}")
+    return 0
+
+
+def _claim(out: Path, overwrite: bool) -> Claim:
+    """``out`` claimed for a replay; refused when it holds one already, unless ``overwrite``."""
+    held = claim(out)
+    old = [name for name in REPLAY_FILES if (out / name).exists()]
+    if old and not overwrite:
+        held.release()
+        raise ResultsError(f"'{out}' already holds a replay ({', '.join(old)}): --overwrite "
+                           "replaces it, or choose another --out")
+    return held
+
+
+def _replay_all(trace: Trace, out: Path, meta: dict[str, Any],
+                combos: list[tuple[str, str, str]], settings: dict[str, dict[str, Any]],
+                repeats: int, say: Callable[[str], None]) -> None:
+    """Replay every combination ``repeats`` times, interleaved, writing as it goes."""
     with threadpool_limits(limits=1):
         ref = reference(trace)
         meta["reference_solver"] = ref.solver
-        run = _Replay(trace, ref, list(itertools.product(solvers, modes, profiles)), settings,
-                      out, meta)
+        run = _Replay(trace, ref, combos, settings, out, meta)
         for repeat in range(repeats):  # interleaved: every combination once per repeat
             passes = run.start(repeat, say)
             run.take_turns(passes, repeat)
             if repeat == repeats - 1:
                 for key in passes:
                     say(replay_line(key, run.entries[key]))
-    say(f"wrote {out / 'replay.json'} and {out / 'replay.csv'}")
-    return 0
 
 
 class _Replay:

@@ -1,0 +1,68 @@
+"""What a run depends on, stored when it starts and checked when it resumes.
+
+A resumed run flies its remaining cases with its stored command, so every case must see
+what the first ones saw: the same track (compared by a SHA-256 of its canonical data,
+the form :meth:`~qpbench.world.track.Track.as_data` gives, so that a comment or a
+reformatting of its file does not count, and a changed number does), and the same
+qpbench and solver versions. The command itself, settings included, is the stored one.
+A run whose results predate ``meta["inputs"]`` is checked against the track data its
+``meta["track"]`` holds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any
+
+from qpbench.errors import ResultsError
+
+
+def track_digest(data: dict[str, Any]) -> str:
+    """The SHA-256 of a track's data, in canonical JSON (sorted keys, no spaces)."""
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def run_inputs(track: dict[str, Any], source: str) -> dict[str, Any]:
+    """What ``meta["inputs"]`` holds: the track's source (a name or a path) and its digest."""
+    return {"track": source, "track_sha256": track_digest(track)}
+
+
+def check_unchanged(meta: dict[str, Any], track: dict[str, Any], versions: dict[str, str],
+                    qpbench_version: str, where: str) -> None:
+    """Raise :class:`ResultsError` in one line when a run's inputs changed since it began.
+
+    ``meta`` is the stored run's metadata; ``track``, ``versions`` and ``qpbench_version``
+    are what a resumed run would fly with now; ``where`` names the run's directory.
+    """
+    head = f"cannot resume '{where}':"
+    stored = _mapping(meta.get("inputs"))
+    was = stored.get("track_sha256") or _digest_of(meta.get("track"))
+    now = track_digest(track)
+    if was != now:
+        source = stored.get("track", track.get("name", "?"))
+        raise ResultsError(f"{head} the track {source!r} changed since the run began "
+                           f"(SHA-256 {str(was)[:12]} then, {now[:12]} now): start a new run")
+    if meta.get("qpbench_version") != qpbench_version:
+        raise ResultsError(f"{head} it began with qpbench {meta.get('qpbench_version')}, "
+                           f"this is {qpbench_version}")
+    before = _mapping(meta.get("solver_versions"))
+    for name, version in versions.items():
+        if before.get(name) != version:
+            raise ResultsError(f"{head} {name} is {version} now, the run began with "
+                               f"{before.get(name, 'no ' + name)}")
+
+
+def _mapping(value: Any) -> dict[str, Any]:
+    return value if isinstance(value, dict) else {}
+
+
+def _digest_of(track: Any) -> str:
+    """The digest of stored track data, or a marker that matches no track."""
+    if not isinstance(track, dict):
+        return "(none stored)"
+    try:
+        return track_digest(track)
+    except (TypeError, ValueError):
+        return "(unreadable)"
