@@ -79,15 +79,62 @@ def _sweep(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def _resumed(parser: argparse.ArgumentParser, argv: list[str], out: Path) -> argparse.Namespace:
-    """The options of the run in ``out``, to finish it."""
-    others = [a for a in argv[1:] if not a.startswith("--resume") and a != str(out)]
+    """The options of the run in ``out``, to finish it: its stored ``qpbench run`` command."""
+    others = _other_options(argv[1:], out)
     if others:
         raise UsageError(f"--resume DIR takes no other options (got {' '.join(others)}): "
                              "the run goes on with its own")
-    stored = load_results(out)["meta"]["command"][1:]
-    args = parser.parse_args([*stored, "--out", str(out)])
+    args = parser.parse_args([*_stored_run(out), "--out", str(out)])
     args.resume, args.overwrite = out, False
     return args
+
+
+def _other_options(tokens: list[str], out: Path) -> list[str]:
+    """``tokens`` (after ``run``) but ``--resume DIR`` and an ``--out`` naming DIR too.
+
+    Taken by position, not compared as text, so that ``DIR/`` and ``./DIR`` are DIR;
+    a unique abbreviation (``--res``) is argparse's and counts as the option.
+    """
+    others, skip = [], False
+    for i, token in enumerate(tokens):
+        if skip:
+            skip = False
+            continue
+        name, eq, value = token.partition("=")
+        if _names("--resume", name):
+            skip = not eq
+            continue
+        given = value if eq else (tokens[i + 1] if i + 1 < len(tokens) else "")
+        if _names("--out", name) and given and _same_dir(Path(given), out):
+            skip = not eq
+            continue
+        others.append(token)
+    return others
+
+
+def _names(option: str, token: str) -> bool:
+    """Whether ``token`` is ``option`` or an abbreviation of it that argparse took."""
+    return len(token) > 2 and token.startswith("--") and option.startswith(token)
+
+
+def _same_dir(a: Path, b: Path) -> bool:
+    return a.resolve() == b.resolve()
+
+
+def _stored_run(out: Path) -> list[str]:
+    """The arguments of the ``qpbench run`` command stored in ``out``'s results.
+
+    Only a run is resumed: a stored command that is not a list of text starting with
+    ``qpbench run`` (a sweep's, or a damaged one) is refused in one line.
+    """
+    meta = load_results(out).get("meta")
+    command = meta.get("command") if isinstance(meta, dict) else None
+    if not (isinstance(command, list) and all(isinstance(a, str) for a in command)
+            and command[:2] == ["qpbench", "run"]):
+        shown = repr(command[:2] if isinstance(command, list) else command)[:60]
+        raise UsageError(f"'{out}' holds no resumable run: its stored command is not "
+                         f"'qpbench run ...' (it begins {shown})")
+    return command[1:]
 
 
 if __name__ == "__main__":  # pragma: no cover

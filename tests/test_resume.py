@@ -1,0 +1,192 @@
+"""``--resume``: the paths users type, what the run depends on, and what it left undone.
+
+Fault injection: an interruption (KeyboardInterrupt, as Ctrl-C) during the replay and
+before the first case; inputs changed between the interruption and the resume (the
+track file edited, a solver or qpbench upgraded); a stored command that is not a run's.
+"""
+
+import json
+from importlib import resources
+
+import pytest
+
+import qpbench.cli.runner as runner
+import qpbench.measure.replay as replay_module
+from qpbench.cli.main import main
+from qpbench.results.files import load_results
+from qpbench.results.inputs import track_digest
+from qpbench.world.track_file import load_track
+
+LQR = ["--controllers", "lqr", "--track", "loop", "-q"]
+TRACK = "loop"
+
+
+def one_line_exit_2(argv, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1 and err.startswith("qpbench: error: "), err
+    return err
+
+
+@pytest.fixture
+def lqr_run(tmp_path):
+    out = tmp_path / "run"
+    assert main([*LQR, "--out", str(out)]) == 0
+    return out
+
+
+def edit_meta(out, **changes):
+    path = out / "results.json"
+    doc = json.loads(path.read_text())
+    for key, value in changes.items():
+        if value is None:
+            doc["meta"].pop(key, None)
+        else:
+            doc["meta"][key] = value
+    path.write_text(json.dumps(doc))
+    return path.read_bytes()
+
+
+# --- paths as users type them (class 6) --------------------------------------------------
+
+@pytest.mark.parametrize("spell", [
+    lambda out: ["--resume", f"{out}/"],
+    lambda out: ["--resume", f"./{out.name}"],
+    lambda out: ["--resume", f"./{out.name}/"],
+    lambda out: [f"--resume={out}/"],
+    lambda out: ["--res", str(out)],
+    lambda out: ["--resume", str(out), "--out", f"./{out.name}/"],
+    lambda out: [f"--out={out}", "--resume", out.name],
+])
+def test_resume_takes_the_directory_however_it_is_spelled(lqr_run, monkeypatch, capsys, spell):
+    monkeypatch.chdir(lqr_run.parent)
+    before = load_results(lqr_run)["cases"]
+    assert main(spell(lqr_run)) == 0, capsys.readouterr().err
+    assert "lqr: finished before, kept" in capsys.readouterr().out
+    assert load_results(lqr_run)["cases"] == before
+
+
+@pytest.mark.parametrize("extra", [["-q"], ["--laps", "3"], ["--out", "elsewhere"],
+                                   ["--overwrite"], ["--controllers=mpc"]])
+def test_resume_still_takes_no_other_options(lqr_run, capsys, extra):
+    err = one_line_exit_2(["--resume", str(lqr_run), *extra], capsys)
+    assert f"--resume DIR takes no other options (got {' '.join(extra)})" in err
+
+
+# --- what the run depends on (class 3) ---------------------------------------------------
+
+def test_a_run_stores_the_digest_of_its_track(lqr_run):
+    inputs = load_results(lqr_run)["meta"]["inputs"]
+    assert inputs == {"track": TRACK, "track_sha256": track_digest(load_track(TRACK).as_data())}
+
+
+def _track_file(tmp_path):
+    path = tmp_path / "loop.toml"
+    path.write_text((resources.files("qpbench.world.tracks") / "loop.toml").read_text())
+    return path
+
+
+def test_resume_refuses_a_track_file_edited_since_the_run_began(tmp_path, capsys):
+    track, out = _track_file(tmp_path), tmp_path / "run"
+    assert main(["--controllers", "lqr", "--track", str(track), "-q", "--out", str(out)]) == 0
+    before = (out / "results.json").read_bytes()
+    track.write_text(track.read_text() + "# a comment changes no number\n")
+    assert main(["--resume", str(out)]) == 0  # the same track: resumable
+    track.write_text(track.read_text().replace("width = 15.0", "width = 16.0"))
+    err = one_line_exit_2(["--resume", str(out)], capsys)
+    assert f"the track '{track}' changed since the run began" in err
+    assert json.loads((out / "results.json").read_bytes())["cases"] == json.loads(
+        before)["cases"]
+
+
+def test_a_run_from_before_inputs_were_stored_is_checked_by_its_track_data(lqr_run, capsys):
+    edit_meta(lqr_run, inputs=None)
+    assert main(["--resume", str(lqr_run)]) == 0
+    doc = json.loads((lqr_run / "results.json").read_text())
+    assert "inputs" not in doc["meta"]  # a resume keeps the run's metadata as it was
+    doc["meta"]["track"]["width"] = 99.0
+    (lqr_run / "results.json").write_text(json.dumps(doc))
+    assert "the track 'loop' changed" in one_line_exit_2(["--resume", str(lqr_run)], capsys)
+
+
+def test_resume_refuses_other_solver_or_qpbench_versions(lqr_run, capsys):
+    command = ["qpbench", "run", "--controllers", "lqr,mpc", "--solvers", "osqp", "--track",
+               TRACK, "--no-replay", "-q", "--out", str(lqr_run)]
+    before = edit_meta(lqr_run, command=command, solver_versions={"osqp": "0.0.1"})
+    err = one_line_exit_2(["--resume", str(lqr_run)], capsys)
+    assert "osqp is" in err and "the run began with 0.0.1" in err
+    assert (lqr_run / "results.json").read_bytes() == before  # nothing flew
+    edit_meta(lqr_run, command=command, solver_versions=None, qpbench_version="0.0.0")
+    assert "it began with qpbench 0.0.0" in one_line_exit_2(["--resume", str(lqr_run)], capsys)
+
+
+# --- only a run is resumed (class 3) ------------------------------------------------------
+
+@pytest.mark.parametrize("command", [
+    ["qpbench", "sweep", "grid.toml"], ["qpbench", "replay", "t.npz"], ["qpbench"], [],
+    "qpbench run", ["qpbench", "run", 5], [1, 2], None, {"run": True},
+    ["python", "run", "--controllers", "lqr"],
+])
+def test_resume_refuses_a_stored_command_that_is_not_a_run(lqr_run, capsys, command):
+    before = edit_meta(lqr_run, command=command)  # None: no command stored at all
+    assert "holds no resumable run" in one_line_exit_2(["--resume", str(lqr_run)], capsys)
+    assert (lqr_run / "results.json").read_bytes() == before
+
+
+def test_resume_refuses_results_without_metadata(lqr_run, capsys):
+    doc = json.loads((lqr_run / "results.json").read_text())
+    doc["meta"] = ["not", "a", "mapping"]
+    (lqr_run / "results.json").write_text(json.dumps(doc))
+    assert "holds no resumable run" in one_line_exit_2(["--resume", str(lqr_run)], capsys)
+
+
+# --- what an interruption left undone (class 3) ------------------------------------------
+
+def test_resume_after_an_interruption_in_the_replay_replays_and_reports(tmp_path,
+                                                                        monkeypatch):
+    out = tmp_path / "run"
+
+    def interrupted(self, passes, repeat):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(replay_module._Replay, "take_turns", interrupted)
+        assert main(["--controllers", "mpc", "--solvers", "osqp", "--track", TRACK, "-q",
+                     "--out", str(out)]) == 130
+    doc = load_results(out)
+    assert [c["id"] for c in doc["cases"]] == ["mpc/osqp/hot/default/safe"]
+    assert "replayed" not in doc["meta"] and not (out / "report.md").exists()
+    assert main(["--resume", str(out)]) == 0
+    doc = load_results(out)
+    assert doc["meta"]["replayed"] is True and (out / "report.md").exists()
+    replay = json.loads((out / "replay.json").read_text())
+    assert [e["id"] for e in replay["entries"]] == ["osqp/hot/default"]
+    assert replay["meta"]["qps"] == doc["cases"][0]["solves"]["count"]
+
+    def not_again(*args, **kwargs):
+        raise AssertionError("the replay ran to its end already")
+
+    monkeypatch.setattr(runner, "run_replay", not_again)
+    assert main(["--resume", str(out)]) == 0
+
+
+def test_an_interruption_before_the_first_case_leaves_a_run_to_resume(tmp_path, capsys,
+                                                                      monkeypatch):
+    out = tmp_path / "run"
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(runner, "_fly", interrupted)
+        assert main([*LQR, "--out", str(out)]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert load_results(out)["cases"] == []
+    assert "already holds a run's results" in one_line_exit_2([*LQR, "--out", str(out)],
+                                                              capsys)
+    assert main(["--resume", str(out)]) == 0
+    assert [c["id"] for c in load_results(out)["cases"]] == ["lqr"]
