@@ -176,6 +176,8 @@ def test_replay_and_sweep_check_settings_first(tmp_path, capsys, command):
     (["--horizon", "10000000000"], "argument --horizon: must be at most 1000"),
     (["--safe-set-points", "10001"], "argument --safe-set-points: must be at most 10000"),
     (["--jobs", "0"], "argument --jobs: must be at least 1"),
+    (["--jobs", "100000"], "argument --jobs: must be at most"),
+    (["sweep", "x.toml", "--jobs", "100000"], "4 worker processes per core"),
     (["--budget-ms", "-1"], "argument --budget-ms: must be a positive finite number"),
     (["--max-excursion", "inf"], "argument --max-excursion: must be a positive finite"),
     (["sweep", "x.toml", "--solve-timeout", "1e10"], "argument --solve-timeout: must be at"),

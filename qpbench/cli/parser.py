@@ -9,6 +9,8 @@ and parse the same wherever they appear. Values are checked further in
 from __future__ import annotations
 
 import argparse
+import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import NoReturn, TypeAlias
 
@@ -25,6 +27,8 @@ SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "track", 
 MAX_HORIZON = 1000
 """The longest horizon: 50 s ahead (the paper's is 30 steps, 1.5 s); far longer ones
 build QPs that no longer fit in memory, found only when the case starts."""
+JOBS_PER_CORE = 4
+"""The most worker processes per core that ``--jobs`` starts."""
 MAX_SAFE_SET_POINTS = 10_000
 """The most safe-set points: 500 s of one lap's states (the paper takes 60)."""
 
@@ -82,6 +86,16 @@ def _add_timeouts(parser: argparse.ArgumentParser, case_help: str, solve_help: s
                         metavar="S", help=f"{solve_help} (default {solve_s:g})")
 
 
+def _jobs() -> Callable[[str], int]:
+    """The type of ``--jobs``: 1 to :data:`JOBS_PER_CORE` worker processes per core.
+
+    A local pool starts all its workers at once (one process of about 200 MB each), so
+    a mistyped count would fork the machine to a halt before the first case.
+    """
+    most = JOBS_PER_CORE * (os.cpu_count() or 1)
+    return opt.int_up_to(most, f"{JOBS_PER_CORE} worker processes per core")
+
+
 def _add_run(sub: _Subparsers) -> None:
     """``qpbench run``: the paper's experiment."""
     run = sub.add_parser("run", help="run the paper's experiment (the default subcommand)")
@@ -135,7 +149,7 @@ def _add_run_limits(run: argparse.ArgumentParser) -> None:
 
 def _add_run_execution(run: argparse.ArgumentParser) -> None:
     """Where and how ``run`` flies its cases: workers, resume, output."""
-    run.add_argument("--jobs", type=opt.positive_int, default=1,
+    run.add_argument("--jobs", type=_jobs(), default=1,
                      help="cases run side by side in worker processes (default 1: timings "
                           "from a loaded machine are marked as such)")
     run.add_argument("--in-process", action="store_true",
@@ -177,7 +191,7 @@ def _add_sweep(sub: _Subparsers) -> None:
     """``qpbench sweep FILE``."""
     swp = sub.add_parser("sweep", help="run a grid of parameters from a TOML sweep file")
     swp.add_argument("file", type=Path, help="the sweep file")
-    swp.add_argument("--jobs", type=opt.positive_int, default=2,
+    swp.add_argument("--jobs", type=_jobs(), default=2,
                      help="local worker processes (default 2)")
     swp.add_argument("--scheduler", default=None, metavar="ADDRESS",
                      help="a Dask distributed scheduler, tcp://HOST:PORT, instead of local jobs")
