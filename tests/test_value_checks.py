@@ -112,6 +112,20 @@ def test_an_enum_setting_is_applied_as_its_member():
     assert str(backend._solver.settings.kkt_solver).endswith("sparse_ldlt_cond")
 
 
+def test_command_line_spellings_of_valid_values_are_taken():
+    from qpbench.cli.options import settings
+
+    got = settings(["osqp.max_iter=1e3", "osqp.polishing=1", "clarabel.verbose=0",
+                    "piqp.compute_timings=TRUE", "osqp.eps_abs=1"])
+    assert got == {"osqp": {"max_iter": 1000, "polishing": 1, "eps_abs": 1},
+                   "clarabel": {"verbose": False}, "piqp": {"compute_timings": True}}
+    assert type(got["osqp"]["max_iter"]) is int and got["clarabel"]["verbose"] is False
+    with pytest.raises(ConfigError, match="max_iter takes a whole number"):
+        settings(["osqp.max_iter=2.5"])
+    with pytest.raises(ConfigError, match="verbose takes true or false"):
+        settings(["clarabel.verbose=2"])
+
+
 def test_the_type_rules_follow_the_default():
     assert value_problem(True, False) is None and value_problem(1, False) is not None
     assert value_problem(True, 1) is None  # an OSQP switch

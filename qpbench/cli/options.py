@@ -115,5 +115,7 @@ def settings(pairs: list[str]) -> dict[str, dict[str, Any]]:
             raise UsageError(f"--set takes SOLVER.SETTING=VALUE, got '{pair}'")
         out.setdefault(resolve(solver), {})[name] = setting_value(value)
     for solver, values in out.items():
-        backend_class(solver).check_settings(values)
+        cls = backend_class(solver)
+        out[solver] = cls.coerce_settings(values)
+        cls.check_settings(out[solver])
     return out

@@ -29,7 +29,7 @@ import numpy as np
 from formulations.qp import QPUpdate, SparseQP, WarmStart
 from qpbench.errors import ConfigError, Unsupported
 from qpbench.solvers.profiles import accept_tolerance, check_profile, profile_settings
-from qpbench.solvers.settings import blame, check_values
+from qpbench.solvers.settings import blame, check_values, coerced
 
 MODES = ("cold", "warm", "hot")
 
@@ -176,6 +176,14 @@ class Backend(ABC):
         on :func:`~qpbench.solvers.settings.tiny_qp`; the base class asks nothing.
         """
         return None
+
+    @classmethod
+    def coerce_settings(cls, settings: dict[str, Any]) -> dict[str, Any]:
+        """``settings`` from a command line, in the solver's own types.
+
+        ``1`` for true, ``1e3`` for a whole number (:func:`~qpbench.solvers.settings.coerced`).
+        """
+        return coerced(settings, cls.settings_object())
 
     @classmethod
     def check_settings(cls, settings: dict[str, Any]) -> None:

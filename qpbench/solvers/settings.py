@@ -84,6 +84,27 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def coerced(settings: dict[str, Any], obj: Any) -> dict[str, Any]:
+    """``settings`` as typed on a command line, in the types of ``obj``'s defaults.
+
+    ``1``/``0`` for a true/false setting, and a whole number written ``1e3`` for a
+    whole-number one, are what the user meant; anything else is left to the checks.
+    """
+    if obj is None:
+        return dict(settings)
+    defaults = defaults_of(obj)
+    return {k: _coerced(v, defaults[k]) if k in defaults else v for k, v in settings.items()}
+
+
+def _coerced(value: Any, default: Any) -> Any:
+    if isinstance(default, bool) and _is_number(value) and value in (0, 1):
+        return bool(value)
+    if (_is_number(default) and isinstance(default, int) and isinstance(value, float)
+            and math.isfinite(value) and value.is_integer()):
+        return int(value)
+    return value
+
+
 def value_problem(value: Any, default: Any) -> str | None:
     """What is wrong with ``value`` for a setting whose default is ``default``; None if nothing."""
     members = enum_members(default)
