@@ -232,6 +232,12 @@ def bad_locations(tmp_path):
          "the directory of --record"),
         (tmp_path / "o2", ["--record", str(tmp_path / "file" / "t.npz")], "is not a directory"),
         (tmp_path / "o3", ["--record", str(tmp_path)], "is a directory"),
+        (tmp_path / "o4", ["--record", str(tmp_path / ("x" * 300 + ".npz"))],
+         "File name too long"),
+        (tmp_path / "o5", ["--record", str(tmp_path / "o5" / "results.json")],
+         "is a file the run itself writes in --out"),
+        (tmp_path / "o6", ["--record", str(tmp_path / "o6" / "report.md")],
+         "is a file the run itself writes in --out"),
     ]
 
 
@@ -258,7 +264,7 @@ def test_a_record_path_in_a_read_only_directory_is_refused_first(read_only_dir, 
     out = tmp_path / "out"
     err = one_line_exit_2(["--controllers", "mpc", "--track", "loop", "--record",
                            str(read_only_dir / "t.npz"), "--out", str(out)], capsys)
-    assert "cannot write in --record's directory" in err and not out.exists()
+    assert f"cannot write --record '{read_only_dir / 't.npz'}'" in err and not out.exists()
 
 
 def test_a_replay_into_a_read_only_directory_is_refused_before_solving(read_only_dir, trace,

@@ -7,6 +7,7 @@ track file edited, a solver or qpbench upgraded); a stored command that is not a
 
 import json
 from importlib import resources
+from pathlib import Path
 
 import pytest
 
@@ -81,7 +82,20 @@ def test_resume_still_takes_no_other_options(lqr_run, capsys, extra):
 
 def test_a_run_stores_the_digest_of_its_track(lqr_run):
     inputs = load_results(lqr_run)["meta"]["inputs"]
-    assert inputs == {"track": TRACK, "track_sha256": track_digest(load_track(TRACK).as_data())}
+    assert inputs == {"track": TRACK, "track_file": None,
+                      "track_sha256": track_digest(load_track(TRACK).as_data())}
+
+
+def test_a_run_with_a_relative_track_path_resumes_from_another_directory(tmp_path,
+                                                                         monkeypatch):
+    (tmp_path / "here").mkdir()
+    _track_file(tmp_path / "here")
+    monkeypatch.chdir(tmp_path / "here")
+    assert main(["--controllers", "lqr", "--track", "loop.toml", "-q", "--out", "run"]) == 0
+    assert load_results(Path("run"))["meta"]["inputs"]["track_file"] == str(
+        tmp_path / "here" / "loop.toml")
+    monkeypatch.chdir(tmp_path)
+    assert main(["--resume", "here/run"]) == 0  # loop.toml is not in this directory
 
 
 def _track_file(tmp_path):

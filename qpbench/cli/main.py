@@ -10,6 +10,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import Any
 
 from qpbench.cli import options as opt
 from qpbench.cli.commands import COMMANDS
@@ -19,6 +20,7 @@ from qpbench.errors import QPBenchError, UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
 from qpbench.results.files import load_results
+from qpbench.results.inputs import stored_track_file
 from qpbench.run.sweep import sweep_command
 from qpbench.solvers import MODES, PROFILES
 
@@ -84,8 +86,10 @@ def _resumed(parser: argparse.ArgumentParser, argv: list[str], out: Path) -> arg
     if others:
         raise UsageError(f"--resume DIR takes no other options (got {' '.join(others)}): "
                              "the run goes on with its own")
-    args = parser.parse_args([*_stored_run(out), "--out", str(out)])
+    meta = load_results(out).get("meta")
+    args = parser.parse_args([*_stored_run(out, meta), "--out", str(out)])
     args.resume, args.overwrite = out, False
+    args.track = stored_track_file(meta, args.track) or args.track  # from any directory
     return args
 
 
@@ -121,13 +125,12 @@ def _same_dir(a: Path, b: Path) -> bool:
     return a.resolve() == b.resolve()
 
 
-def _stored_run(out: Path) -> list[str]:
-    """The arguments of the ``qpbench run`` command stored in ``out``'s results.
+def _stored_run(out: Path, meta: Any) -> list[str]:
+    """The arguments of the ``qpbench run`` command stored in ``meta``, ``out``'s metadata.
 
     Only a run is resumed: a stored command that is not a list of text starting with
     ``qpbench run`` (a sweep's, or a damaged one) is refused in one line.
     """
-    meta = load_results(out).get("meta")
     command = meta.get("command") if isinstance(meta, dict) else None
     if not (isinstance(command, list) and all(isinstance(a, str) for a in command)
             and command[:2] == ["qpbench", "run"]):

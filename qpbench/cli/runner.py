@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 from threadpoolctl import threadpool_limits
@@ -17,7 +18,13 @@ from qpbench.measure.replay import REPLAY_FILES, run_replay
 from qpbench.report.markdown import write_report
 from qpbench.results.files import ResultsWriter, metadata
 from qpbench.results.inputs import check_unchanged, run_inputs
-from qpbench.results.outdir import check_dir_target, check_fresh, check_target, claim
+from qpbench.results.outdir import (
+    LOCK_NAME,
+    check_dir_target,
+    check_fresh,
+    check_target,
+    claim,
+)
 from qpbench.run.cases import CONTROLLERS, Case, RunOptions, plan_cases
 from qpbench.run.flight import run_case
 from qpbench.run.isolation import run_isolated, run_parallel
@@ -25,10 +32,13 @@ from qpbench.run.summary import SOLVES_COLUMNS
 from qpbench.solvers import MODES, PROFILES, backend_class
 from qpbench.world.sim import LapLimits
 from qpbench.world.track import Track
-from qpbench.world.track_file import load_track
+from qpbench.world.track_file import bundled_tracks, load_track
 
 TRACE_NAME = "mpc.trace.npz"
 """The replay case's QP sequence, in the run's directory."""
+RUN_FILES = ("results.json", "solves.csv", "laps.npz", TRACE_NAME, *REPLAY_FILES, "report.md",
+             LOCK_NAME)
+"""The files a run writes in its directory."""
 REPLAYED = "replayed"
 """The key of ``meta`` that says the run's replay ran to its end."""
 
@@ -80,13 +90,21 @@ def run_command(args: argparse.Namespace, argv: list[str]) -> int:
     p = plan(args)
     with claim(args.out):
         if args.record is not None:
-            resuming = args.resume is not None  # its recorded case may have finished
-            check_target(args.record, "--record", replace=args.overwrite or resuming)
+            _check_record(args)
         check_dir_target(args.out / "figures", "the report's figures directory")
         writer = _writer(args, argv, p)
         _run_cases(args, p, writer)
         _replay_and_report(args, argv, p, writer)
     return 0
+
+
+def _check_record(args: argparse.Namespace) -> None:
+    """Refuse a ``--record`` path the run cannot write, or one of its own files."""
+    record = args.record
+    if record.resolve().parent == args.out.resolve() and record.name in RUN_FILES:
+        raise UsageError(f"--record '{record}' is a file the run itself writes in --out")
+    resuming = args.resume is not None  # its recorded case may have finished
+    check_target(record, "--record", replace=args.overwrite or resuming)
 
 
 def _run_cases(args: argparse.Namespace, p: Plan, writer: ResultsWriter) -> None:
@@ -185,12 +203,17 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
         return writer
     check_fresh(args.out, args.overwrite, (TRACE_NAME, *REPLAY_FILES))
     meta = {**metadata(["qpbench", *argv], p.versions), "threads": 1, "track": track,
-            "inputs": run_inputs(track, args.track),
+            "inputs": run_inputs(track, args.track, _track_file(args.track)),
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
             "solve_timeout_s": None if args.in_process else args.solve_timeout}
     writer = ResultsWriter(args.out, meta, SOLVES_COLUMNS)
     writer.save()
     return writer
+
+
+def _track_file(track: str) -> str | None:
+    """The absolute path of the track file ``--track`` names; None for a bundled track."""
+    return None if track in bundled_tracks() else str(Path(track).resolve())
 
 
 def _run_one(args: argparse.Namespace, world: World, case: Case, options: RunOptions,

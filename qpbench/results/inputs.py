@@ -24,9 +24,20 @@ def track_digest(data: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def run_inputs(track: dict[str, Any], source: str) -> dict[str, Any]:
-    """What ``meta["inputs"]`` holds: the track's source (a name or a path) and its digest."""
-    return {"track": source, "track_sha256": track_digest(track)}
+def run_inputs(track: dict[str, Any], source: str, file: str | None) -> dict[str, Any]:
+    """What ``meta["inputs"]`` holds: the track's source (a name or a path) and its digest.
+
+    ``file`` is the absolute path of a track file (None for a bundled track): a run
+    resumed from another working directory reads the track its stored command named.
+    """
+    return {"track": source, "track_file": file, "track_sha256": track_digest(track)}
+
+
+def stored_track_file(meta: Any, source: str) -> str | None:
+    """The absolute track file a run stored for its ``--track source``, if any."""
+    inputs = _mapping(meta.get("inputs")) if isinstance(meta, dict) else {}
+    file = inputs.get("track_file")
+    return file if isinstance(file, str) and inputs.get("track") == source else None
 
 
 def check_unchanged(meta: dict[str, Any], track: dict[str, Any], versions: dict[str, str],

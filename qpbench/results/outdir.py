@@ -164,18 +164,30 @@ def _holder(fd: int) -> str:
 def check_target(path: Path, what: str, replace: bool) -> None:
     """Raise :class:`ResultsError` unless the file ``path`` can be written, before any work.
 
-    Its directory must exist and take a new file; ``path`` must not be a directory, nor
-    (unless ``replace``) a file already there.
+    Its directory must exist and take a new file of that name (created and removed
+    here); ``path`` must not be a directory, nor (unless ``replace``) a file already there.
     """
+    try:
+        _check_target(path, what, replace)
+    except OSError as exc:  # a name too long, a directory that cannot be read, ...
+        raise ResultsError(f"cannot write {what} '{path}': {_reason(exc)}") from exc
+
+
+def _check_target(path: Path, what: str, replace: bool) -> None:
     parent = path.parent
     if path.is_dir():
         raise ResultsError(f"{what} '{path}' is a directory")
     if not parent.is_dir():
         state = "is not a directory" if parent.exists() else "does not exist"
         raise ResultsError(f"the directory of {what} '{path}' {state}")
-    if path.exists() and not replace:
-        raise ResultsError(f"{what} '{path}' exists: --overwrite replaces it")
-    probe_writable(parent, f"{what}'s directory")
+    if path.exists():
+        if not replace:
+            raise ResultsError(f"{what} '{path}' exists: --overwrite replaces it")
+        probe_writable(parent, f"{what}'s directory")  # replaced through a new file
+        return
+    with open(path, "xb"):  # the name itself, in that directory
+        pass
+    path.unlink()
 
 
 def check_dir_target(path: Path, what: str) -> None:
