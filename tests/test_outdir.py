@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -118,6 +119,35 @@ def test_a_lock_left_by_a_killed_process_does_not_block(tmp_path):
     assert main([*LQR, "--out", str(out)]) == 0
     assert [c["id"] for c in load_results(out)["cases"]] == ["lqr"]
     assert not (out / LOCK_NAME).exists()
+
+
+def test_a_lock_kept_by_a_child_of_a_dead_holder_says_so(tmp_path):
+    out = tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import os, signal, sys, time, pathlib
+        from qpbench.results.outdir import claim
+        claim(pathlib.Path({str(out)!r}))
+        child = os.fork()
+        if child == 0:  # a child, as a worker is forked: it shares the lock
+            time.sleep(60)
+            os._exit(0)
+        print(child, flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+    """)], stdout=subprocess.PIPE, text=True)
+    child = int(holder.stdout.readline())
+    try:
+        assert holder.wait(timeout=30) == -signal.SIGKILL
+        with pytest.raises(ResultsError, match=rf"\(process {holder.pid}, which has ended: "):
+            claim(out)
+    finally:
+        os.kill(child, signal.SIGKILL)
+    for _ in range(100):  # the child gone, its lock is gone
+        try:
+            with claim(out):
+                return
+        except ResultsError:
+            time.sleep(0.05)
+    pytest.fail("the lock outlived every process that held it")
 
 
 GATED = textwrap.dedent("""

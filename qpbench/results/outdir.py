@@ -153,12 +153,24 @@ def _write_pid(fd: int) -> None:
 
 
 def _holder(fd: int) -> str:
-    """`` (process N)`` for the message of a refused claim, when the holder wrote its pid."""
+    """`` (process N)`` for the message of a refused claim, when the holder wrote its pid.
+
+    A lock outlives its process only in a child that process forked (a worker still
+    running): the message says so rather than name a process that is gone.
+    """
     try:
         text = os.pread(fd, 32, 0).decode(errors="replace").strip()
     except OSError:
         return ""
-    return f" (process {text})" if text.isdigit() else ""
+    if not text.isdigit():
+        return ""
+    try:
+        os.kill(int(text), 0)
+    except ProcessLookupError:
+        return f" (process {text}, which has ended: a process it started still runs)"
+    except OSError:
+        pass  # alive, someone else's
+    return f" (process {text})"
 
 
 def check_target(path: Path, what: str, replace: bool) -> None:
