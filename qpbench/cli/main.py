@@ -15,6 +15,7 @@ from qpbench.cli import options as opt
 from qpbench.cli.commands import COMMANDS
 from qpbench.cli.parser import SUBCOMMANDS, build_parser
 from qpbench.cli.runner import run_command
+from qpbench.cli.signals import interrupted, sigterm_as_interrupt
 from qpbench.errors import QPBenchError, UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
@@ -34,13 +35,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run" and args.resume is not None:
             args = _resumed(parser, argv, args.resume)
-        return _dispatch(args, argv)
+        with sigterm_as_interrupt():
+            return _dispatch(args, argv)
     except QPBenchError as exc:
         print(f"qpbench: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("qpbench: interrupted; finished cases are saved", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (qpbench.cli.signals)
+        return interrupted(exc)
 
 
 def _with_default_command(argv: list[str]) -> list[str]:
