@@ -1,14 +1,16 @@
 """The guard process: the same solves as in-process, and a hang or crash costs one solve."""
 
 import os
+import signal
 import time
 
 import numpy as np
 import pytest
+from proctree import alive, descendants, kill_tree, linux_only, socket_held, wait_for
 
 from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
-from qpbench.solvers import Status, backend_class, make_backend
+from qpbench.solvers import Status, backend_class, guard, make_backend
 from qpbench.solvers.guard import GuardedBackend
 from qpbench.world.track_file import load_track
 
@@ -119,3 +121,67 @@ def test_the_guard_reads_like_its_backend(world):
     assert guarded.takes_hint is inner.takes_hint is False  # cold: no warm start
     with pytest.raises(ValueError, match="limit_s must be positive"):
         GuardedBackend(inner, 0.0)
+
+
+def _orphaned(watchdog):
+    """Fork a parent that forks a child following it; (parent pid, child pid).
+
+    With ``watchdog`` the child is told that ``prctl`` is not there, as off Linux.
+    """
+    r, w = os.pipe()
+    parent = os.fork()
+    if parent == 0:
+        try:
+            os.close(r)
+            if watchdog:
+                guard._parent_death_signal = lambda: False  # this process's copy only
+            me = os.getpid()
+            child = os.fork()
+            if child == 0:
+                guard.die_with_parent(me)
+                time.sleep(600)
+            else:
+                os.write(w, f"{child}\n".encode())
+                time.sleep(600)
+        finally:
+            os._exit(0)
+    os.close(w)
+    with os.fdopen(r) as pipe:  # both processes keep the writing end: read one line
+        return parent, int(pipe.readline())
+
+
+@linux_only
+@pytest.mark.parametrize("watchdog", [False, True], ids=["parent-death-signal", "watchdog"])
+def test_a_guard_or_worker_process_ends_when_its_parent_is_killed(watchdog):
+    parent, child = _orphaned(watchdog)
+    tree = descendants(os.getpid())
+    try:
+        assert parent in tree and child in tree and alive(child, tree[child])
+        os.kill(parent, signal.SIGKILL)
+        os.waitpid(parent, 0)
+        wait_for(lambda: not alive(child, tree[child]), 30, "the child ended with its parent")
+    finally:
+        kill_tree(tree)
+
+
+def test_a_process_whose_parent_is_already_gone_exits_at_once():
+    pid = os.fork()
+    if pid == 0:
+        try:
+            guard.die_with_parent(os.getpid())  # not its parent: as if the parent had died
+        finally:
+            os._exit(0)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 1
+
+
+@linux_only
+def test_the_guard_process_holds_none_of_the_parents_end(world):
+    backend = GuardedBackend(make_backend("piqp", lmpc(world).formulation.qp), LIMIT_S)
+    pid, ours = backend._start()
+    try:
+        inode = os.fstat(ours.fileno()).st_ino
+        wait_for(lambda: not socket_held(pid, inode), 30, "the guard closed the parent's end")
+        assert socket_held(os.getpid(), inode)  # the check sees what it looks for
+    finally:
+        backend.close()

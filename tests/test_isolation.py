@@ -11,10 +11,15 @@ import time
 import numpy as np
 import pytest
 from conftest import IN_GUARD
+from proctree import linux_only, pipe_ends, wait_for
 
 from qpbench.cli.main import main
+from qpbench.control.scenario import World
 from qpbench.results.files import load_results
+from qpbench.run.cases import Case, RunOptions
+from qpbench.run.isolation import CaseWorker
 from qpbench.solvers import SolveResult, backend_class, register, unregister
+from qpbench.world.track_file import load_track
 
 PIQP = backend_class("piqp")
 
@@ -257,3 +262,24 @@ def test_cases_side_by_side_with_jobs(tmp_path):
     assert cases["piqp"]["status"] == cases["osqp"]["status"] == "ok"
     assert doc["meta"]["parallel_load"] is True and doc["meta"]["jobs"] == 2
     assert "Measured under parallel load" in (out / "report.md").read_text()
+
+
+@linux_only
+def test_a_worker_holds_only_the_writing_end_of_its_own_pipe():
+    """Else its writes never fail once the run is gone, and it blocks for ever."""
+    world = World(load_track("loop"))
+    case = Case("mpc", "t-hang", "hot", "default", "loop", "safe")
+    options = RunOptions(laps=1, solve_limit_s=600)
+    running = [CaseWorker(world, case, options, 600)]
+    running.append(CaseWorker(world, case, options, 600, siblings=running))
+    try:
+        inodes = [os.fstat(w.receiver.fileno()).st_ino for w in running]
+        assert pipe_ends(os.getpid(), inodes[0]) == ["r"]  # the check sees what it looks for
+        expected = {(0, 0): ["w"], (1, 0): [], (1, 1): ["w"]}  # (worker, pipe): ends held
+        wait_for(lambda: all(pipe_ends(running[w].process.pid, inodes[p]) == ends
+                             for (w, p), ends in expected.items()),
+                 60, "each worker closed the reading ends it inherited")
+    finally:
+        for worker in running:
+            worker.close()
+    assert not any(w.process.is_alive() for w in running)

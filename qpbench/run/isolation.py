@@ -17,15 +17,24 @@ wall-clock limit starts afresh.
 Workers are forked (on Linux), so they share the parent's world (track, waypoints, LQR
 lap) and any backend registered at run time. The wall-clock limit only stops a case; it
 never changes what a case computes.
+
+No worker outlives its run. A worker holds only the writing end of its own pipe, so if the
+run is gone its writes fail; it is killed when the process that started it dies, even by
+SIGKILL (:func:`~qpbench.solvers.guard.die_with_parent`), and so are its guard processes;
+and a run that stops early (Ctrl-C, SIGTERM, any exception) kills its workers on the way
+out. Workers ignore Ctrl-C, which reaches the whole process group: the run decides.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import multiprocessing.connection
+import os
 import signal
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import replace
 from multiprocessing.connection import Connection
 from typing import Any
@@ -35,52 +44,75 @@ from qpbench.measure.record import SolveRecord
 from qpbench.run.cases import DEFAULTS, Case, RunOptions
 from qpbench.run.flight import Watch, fly_case
 from qpbench.run.summary import CaseOutcome, CaseRun, Lap, collect
+from qpbench.solvers.guard import follow_parent
 from qpbench.world.sim import LapResult
 
 
-def _context() -> Any:
+def fork_context() -> Any:
+    """The multiprocessing context of workers: fork where it exists (Linux, macOS)."""
     methods = mp.get_all_start_methods()
     return mp.get_context("fork" if "fork" in methods else "spawn")
 
 
 def _worker(conn: Connection, world: World, case: Case, options: RunOptions,
-            beat: Any) -> None:
+            beat: Any, parent: int, inherited: Sequence[Connection]) -> None:
     """The worker's side: fly the case, sending each lap and then how it ended.
 
     ``beat`` (a shared double) holds the monotonic time at which the last step ended.
+    ``inherited`` are the reading ends of the run's pipes (this worker's own among them)
+    that the fork copied: only the run may hold them.
     """
+    follow_parent(parent)
+    for end in inherited:
+        end.close()
+    os.register_at_fork(after_in_child=conn.close)  # a guard process never writes here
+
     def on_lap(lap: Lap, number: int) -> None:
-        conn.send(("lap", lap))
+        _send(conn, ("lap", lap))
 
     def on_rows(rows: list[SolveRecord]) -> None:
-        conn.send(("rows", rows))
+        _send(conn, ("rows", rows))
 
     def on_step() -> None:
         beat.value = time.monotonic()
 
     outcome = fly_case(world, case, options, on_lap, Watch(on_rows, on_step))
-    conn.send(("done", outcome.status, outcome.error, outcome.recorder, outcome.unfinished))
+    _send(conn, ("done", outcome.status, outcome.error, outcome.recorder, outcome.unfinished))
     conn.close()
+
+
+def _send(conn: Connection, message: tuple[Any, ...]) -> None:
+    """Send ``message`` to the run; end this worker quietly if the run is gone."""
+    try:
+        conn.send(message)
+    except OSError:  # a broken pipe: nobody reads any more
+        os._exit(1)
 
 
 class CaseWorker:
     """One case in its worker process; :meth:`pump` collects what it sends."""
 
     def __init__(self, world: World, case: Case, options: RunOptions, timeout_s: float,
-                 on_lap: Callable[[Case, LapResult, int], None] | None = None) -> None:
+                 on_lap: Callable[[Case, LapResult, int], None] | None = None,
+                 siblings: Sequence[CaseWorker] = ()) -> None:
         self.world, self.case, self.on_lap = world, case, on_lap
         self.timeout_s = timeout_s
+        self.siblings = siblings
+        """The run's other workers (a live sequence): their pipes are none of this one's."""
         self.guarded: str | None = None
         """Why the case is being flown again under a guard, once it is."""
         self._start(options)
 
     def _start(self, options: RunOptions) -> None:
-        ctx = _context()
+        ctx = fork_context()
         self.options = options
         self.receiver, sender = ctx.Pipe(duplex=False)
         self.beat = ctx.Value("d", time.monotonic(), lock=False)
-        self.process = ctx.Process(target=_worker, daemon=True,
-                                   args=(sender, self.world, self.case, options, self.beat))
+        inherited = [self.receiver, *(w.receiver for w in self.siblings if w is not self)]
+        if ctx.get_start_method() != "fork":
+            inherited = []  # a spawned worker inherits no descriptors
+        self.process = ctx.Process(target=_worker, daemon=True, args=(
+            sender, self.world, self.case, options, self.beat, os.getpid(), inherited))
         self.process.start()
         sender.close()
         self.deadline = time.monotonic() + self.timeout_s
@@ -134,6 +166,12 @@ class CaseWorker:
                 self.on_lap(self.case, message[1][0], len(self.laps))
             wait_s = 0.0
 
+    def close(self) -> None:
+        """Kill the worker if it still runs (the run stopped early), and close its pipe."""
+        if self.process.is_alive():
+            _stop(self.process)
+        self.receiver.close()
+
     def _overdue(self) -> bool:
         """Whether an unguarded worker's step in flight has overrun the solve limit."""
         return (not self.options.guarded
@@ -153,8 +191,11 @@ def run_isolated(
 ) -> CaseRun:
     """Run ``case`` in a worker process; it ends within ``timeout_s`` seconds, whatever happens."""
     worker = CaseWorker(world, case, options, timeout_s, on_lap)
-    while (run := worker.pump(wait_s=1.0)) is None:
-        pass
+    try:
+        while (run := worker.pump(wait_s=1.0)) is None:
+            pass
+    finally:
+        worker.close()
     return run
 
 
@@ -165,16 +206,49 @@ def run_parallel(
     """Run cases ``(case, options, on_lap)`` on up to ``workers`` worker processes at once."""
     waiting = list(jobs)
     running: list[CaseWorker] = []
-    while waiting or running:
-        while waiting and len(running) < workers:
-            case, options, on_lap = waiting.pop(0)
-            running.append(CaseWorker(world, case, options, timeout_s, on_lap))
-        mp.connection.wait([w.receiver for w in running], timeout=1.0)
-        for worker in list(running):
-            run = worker.pump()
-            if run is not None:
-                running.remove(worker)
-                on_done(worker.case, run)
+    try:
+        while waiting or running:
+            while waiting and len(running) < workers:
+                case, options, on_lap = waiting.pop(0)
+                running.append(CaseWorker(world, case, options, timeout_s, on_lap, running))
+            mp.connection.wait([w.receiver for w in running], timeout=1.0)
+            for worker in list(running):
+                run = worker.pump()
+                if run is not None:
+                    running.remove(worker)
+                    on_done(worker.case, run)
+    finally:
+        for worker in running:
+            worker.close()
+
+
+@contextmanager
+def worker_pool(jobs: int) -> Iterator[ProcessPoolExecutor]:
+    """A pool of ``jobs`` forked workers that end with this process, killed if it stops early.
+
+    Like a case's worker, each ignores Ctrl-C (the run decides) and dies with the process
+    that started it, even by SIGKILL (:func:`~qpbench.solvers.guard.follow_parent`); a run
+    that leaves the ``with`` block by an exception (Ctrl-C, SIGTERM) kills them rather
+    than wait for their work.
+    """
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=fork_context(),
+                               initializer=follow_parent, initargs=(os.getpid(),))
+    try:
+        yield pool
+    except BaseException:
+        _kill_pool(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _kill_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and kill the workers now, rather than wait for them."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # 3.14: kill_workers
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.kill()
+    for process in processes:
+        process.join(timeout=10)
 
 
 def _died(worker: Any, laps: list[Lap], unfinished: list[SolveRecord]) -> CaseOutcome:

@@ -24,6 +24,9 @@ timings measured under parallel load are not those of a quiet machine. On the lo
 each point runs in its own child process under ``--case-timeout``, so a crashing solver
 ends only its point; on Dask a worker that dies is Dask's to report, and its point ends
 as ``crashed``.
+
+The local pool's workers end with the sweep, even when it is killed, and a sweep stopped
+by Ctrl-C or SIGTERM kills them before it exits.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from __future__ import annotations
 import itertools
 import sys
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -41,6 +44,7 @@ from qpbench.control.scenario import CONSTRAINTS, World
 from qpbench.errors import ConfigError, QPBenchError
 from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case, RunOptions
 from qpbench.run.flight import run_case
+from qpbench.run.isolation import run_isolated, worker_pool
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun, solve_summary
 from qpbench.solvers import MODES, PROFILES, resolve
 from qpbench.world.track_file import load_track
@@ -166,8 +170,6 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: floa
     """
     from threadpoolctl import threadpool_limits
 
-    from qpbench.run.isolation import run_isolated
-
     with threadpool_limits(limits=1):
         world = _world(point.track, point.horizon, point.safe_set_points)
         options = RunOptions(laps=point.laps, settings=settings, solve_limit_s=solve_limit_s)
@@ -188,7 +190,7 @@ def execute(points: list[Point], settings: dict[str, dict[str, Any]], jobs: int,
     if scheduler is not None:
         _on_dask(points, settings, scheduler, on_done)
         return
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    with worker_pool(jobs) as pool:
         futures = {pool.submit(run_point, p, settings, timeout_s, solve_limit_s): p
                    for p in points}
         for future in as_completed(futures):
@@ -217,12 +219,17 @@ def _result(future: Any, point: Point) -> CaseRun:
     try:
         return future.result()  # type: ignore[no-any-return]
     except Exception as exc:  # a dead worker or a broken pool: this point crashed
-        entry: dict[str, Any] = {"controller": point.case.controller, "solver": point.case.solver,
-                 "mode": point.case.mode, "profile": point.case.profile,
-                 "track": point.track, "constraints": point.case.constraints, "id": point.id,
-                 "status": "crashed", "error": f"{type(exc).__name__}: {exc}", "laps": [],
-                 "solves": solve_summary([]), "params": point.params}
-        return CaseRun(entry, [], {})
+        return _crashed(point, f"{type(exc).__name__}: {exc}")
+
+
+def _crashed(point: Point, error: str) -> CaseRun:
+    """The results of a point that ended without results of its own."""
+    entry: dict[str, Any] = {
+        "controller": point.case.controller, "solver": point.case.solver,
+        "mode": point.case.mode, "profile": point.case.profile, "track": point.track,
+        "constraints": point.case.constraints, "id": point.id, "status": "crashed",
+        "error": error, "laps": [], "solves": solve_summary([]), "params": point.params}
+    return CaseRun(entry, [], {})
 
 
 def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: str | None,

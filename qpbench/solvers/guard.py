@@ -14,7 +14,8 @@ touched, so while every solve returns well within the limit, results do not depe
 machine's speed.
 The child times the backend call itself (:attr:`SolveResult.call_ns`); the round trip
 through the pipe is the harness's own time. Processes are forked, so the guard exists
-where ``os.fork`` does (Linux, macOS).
+where ``os.fork`` does (Linux, macOS). A guard process never outlives the process that
+forked it (:func:`die_with_parent`, which a case's worker uses too).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import gc
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import replace
 from multiprocessing.connection import Connection, Pipe
@@ -37,6 +39,8 @@ SOLVE_LIMIT_S = 60.0
 3 s, the slowest with its shipped caps that returned 18 s)."""
 PR_SET_PDEATHSIG = 1
 """``prctl`` option: the signal a process gets when its parent dies (linux/prctl.h)."""
+WATCH_EVERY_S = 0.5
+"""Seconds between two looks at the parent's pid, where the kernel cannot watch it."""
 COLLECT_EVERY = 100
 """Solves between two garbage collections in the child (after an answer is sent)."""
 
@@ -104,8 +108,8 @@ class GuardedBackend:
         if pid == 0:  # the child: serve until the pipe closes or the parent dies
             code = 0
             try:
-                ours.close()
-                _die_with(parent)
+                follow_parent(parent)
+                ours.close()  # the parent's end: only the parent may hold it
                 _serve(self.backend, theirs)
             except BaseException:  # noqa: BLE001 - the child must never return into the caller
                 code = 1
@@ -130,22 +134,58 @@ class GuardedBackend:
         return f"exit code {os.WEXITSTATUS(status)}"
 
 
-def _die_with(parent: int) -> None:
-    """Have the kernel kill this process when ``parent`` dies (Linux), or exit if it has.
+def follow_parent(parent: int) -> None:
+    """In a forked process: end when ``parent`` does, and leave stopping a run to it.
 
-    A guard process forked by a case's worker must not outlive it: a solve that spins
-    for ever would keep a core, and the worker's pipe to its own parent, to itself.
+    Ctrl-C reaches the whole process group, and a handler the parent installed for
+    SIGTERM is inherited through the fork: here SIGINT is ignored and SIGTERM ends the
+    process at once, so that only the parent says how a run stopped and it ends its
+    children itself.
     """
-    if sys.platform.startswith("linux"):
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    if os.getppid() != parent:  # it died before the request took effect
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    die_with_parent(parent)
+
+
+def die_with_parent(parent: int) -> None:
+    """Have this process killed when ``parent`` dies, or exit now if it already has.
+
+    A worker or guard process must not outlive the process that forked it: a solve that
+    spins for ever would keep a core and its memory, and a worker would keep flying a case
+    nobody will read. On Linux the kernel sends SIGKILL when the forking thread ends
+    (``prctl(PR_SET_PDEATHSIG)``); elsewhere, or where ``prctl`` fails, a watchdog thread
+    polls the parent's pid. Either way the parent may have died before the request took
+    effect, hence the check after it.
+    """
+    if not _parent_death_signal():
+        _watch_parent(parent)
+    if os.getppid() != parent:
         os._exit(1)
+
+
+def _parent_death_signal() -> bool:
+    """Ask the kernel for SIGKILL when the parent dies; whether the request took."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return False
+    return int(prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL))) == 0
+
+
+def _watch_parent(parent: int) -> None:
+    """A daemon thread that ends this process once its parent is no longer ``parent``."""
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(WATCH_EVERY_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="qpbench-parent-watch", daemon=True).start()
 
 
 def _serve(backend: Backend, conn: Connection) -> None:
     """The child's loop: apply each update to its copy of the QP, solve, answer."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when a run stops
     gc.disable()  # as in the parent's laps: no collection inside a timed call
     served = 0
     while True:
