@@ -1,10 +1,14 @@
 """Sweeps: the grid file, a local pool, and a Dask LocalCluster with two workers."""
 
+import csv
+
+import numpy as np
 import pytest
 
 from qpbench.cli.main import main
 from qpbench.errors import QPBenchError
 from qpbench.results.files import load_results
+from qpbench.run import sweep
 from qpbench.run.sweep import load_sweep
 from qpbench.solvers import register, unregister
 
@@ -133,3 +137,75 @@ def test_a_hung_point_is_flown_again_guarded_on_the_local_pool(tmp_path):
         assert hung["solves"]["failed"] == 1  # the one solve the guard stopped
         assert hung["laps"][0]["lap_time_s"] == piqp["laps"][0]["lap_time_s"]
         assert piqp["guarded"] is None
+
+
+ONE_POINT = """
+[grid]
+solvers = ["piqp"]
+horizon = [10]
+tracks = ["loop"]
+"""
+
+
+@pytest.fixture
+def in_process_cluster():
+    """A Dask cluster whose worker is a thread of this process (no processes to start)."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        yield cluster.scheduler_address
+
+
+def deterministic(out):
+    """A run's figures that do not depend on the machine: laps, solve rows, traces."""
+    cases = {c["id"]: c["laps"] for c in load_results(out)["cases"]}
+    with (out / "solves.csv").open(newline="") as f:
+        rows = [{k: v for k, v in r.items() if not k.endswith("_ns") and k != "solver_time_s"}
+                for r in csv.DictReader(f)]
+    with np.load(out / "laps.npz", allow_pickle=False) as data:
+        traces = {key: data[key] for key in data.files}
+    return cases, rows, traces
+
+
+def test_a_good_payload_round_trips_through_a_dask_cluster(tmp_path, in_process_cluster):
+    path = sweep_file(tmp_path, ONE_POINT)
+    assert main(["sweep", str(path), "--scheduler", in_process_cluster, "--out",
+                 str(tmp_path / "dask")]) == 0
+    assert main(["sweep", str(path), "--jobs", "1", "--out", str(tmp_path / "local")]) == 0
+    (dask_laps, dask_rows, dask_traces), (laps, rows, traces) = (
+        deterministic(tmp_path / "dask"), deterministic(tmp_path / "local"))
+    assert dask_laps == laps and len(laps) == 1
+    assert dask_rows == rows and len(rows) > 100
+    assert set(dask_traces) == set(traces)
+    for key, values in traces.items():
+        np.testing.assert_array_equal(dask_traces[key], values)
+
+
+def hostile_point(point, settings):
+    """A Dask worker that returns an object, not JSON bytes."""
+    from test_wire import Hostile
+
+    return Hostile()
+
+
+def malformed_point(point, settings):
+    """A Dask worker that returns JSON bytes of another shape."""
+    return b'{"format": "qpbench-point", "version": 1, "entry": {}, "rows": [], "traces": {}}'
+
+
+@pytest.mark.parametrize(("worker", "why"), [
+    (hostile_point, "not bytes of JSON text"),
+    (malformed_point, "entry 'id' is not the point's"),
+])
+def test_what_a_dask_worker_returns_is_refused_in_one_line_unless_it_is_a_result(
+        tmp_path, capsys, monkeypatch, in_process_cluster, worker, why):
+    from test_wire import Hostile
+
+    monkeypatch.setattr(sweep, "remote_point", worker)
+    assert main(["sweep", str(sweep_file(tmp_path, ONE_POINT)), "--scheduler",
+                 in_process_cluster, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        "qpbench: error: refused what the Dask cluster returned for point mpc/piqp/")
+    assert why in err[0]
+    assert "reduce" not in Hostile.touched and "repr" not in Hostile.touched

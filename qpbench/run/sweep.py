@@ -26,7 +26,9 @@ ends only its point; on Dask a worker that dies is Dask's to report, and its poi
 as ``crashed``.
 
 The local pool's workers end with the sweep, even when it is killed, and a sweep stopped
-by Ctrl-C or SIGTERM kills them before it exits.
+by Ctrl-C or SIGTERM kills them before it exits. A Dask worker returns plain JSON bytes,
+which are checked before use (:mod:`qpbench.run.wire`); a result that is anything else is
+refused, and the sweep stops with the points that finished kept.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case, RunOptions
 from qpbench.run.flight import run_case
 from qpbench.run.isolation import run_isolated, worker_pool
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun, solve_summary
+from qpbench.run.wire import WorkerFailure, decode_run, encode_failure, encode_run
 from qpbench.solvers import MODES, PROFILES, resolve
 from qpbench.world.track_file import load_track
 
@@ -197,6 +200,14 @@ def execute(points: list[Point], settings: dict[str, dict[str, Any]], jobs: int,
             on_done(futures[future], _result(future, futures[future]))
 
 
+def remote_point(point: Point, settings: dict[str, dict[str, Any]]) -> bytes:
+    """Fly one point in a Dask worker; its results, or its failure, as JSON bytes."""
+    try:
+        return encode_run(run_point(point, settings))
+    except Exception as exc:  # the harness boundary: the client is told, not sent objects
+        return encode_failure(exc)
+
+
 def _on_dask(points: list[Point], settings: dict[str, dict[str, Any]], scheduler: str,
              on_done: Any) -> None:
     try:
@@ -209,13 +220,25 @@ def _on_dask(points: list[Point], settings: dict[str, dict[str, Any]], scheduler
     except (OSError, TimeoutError, ValueError) as exc:
         raise QPBenchError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
     with client:
-        futures = {client.submit(run_point, p, settings, pure=False): p for p in points}
+        futures = {client.submit(remote_point, p, settings, pure=False): p for p in points}
         for future in dask_completed(list(futures)):
-            on_done(futures[future], _result(future, futures[future]))
+            on_done(futures[future], _from_dask(future, futures[future]))
+
+
+def _from_dask(future: Any, point: Point) -> CaseRun:
+    """A point's results as a Dask worker sent them, checked; or its crash as a result."""
+    try:
+        blob = future.result()
+    except Exception as exc:  # a dead worker: this point crashed
+        return _crashed(point, f"{type(exc).__name__}: {exc}")
+    run = decode_run(blob, point.id, point.case, point.params)
+    if isinstance(run, WorkerFailure):
+        return _crashed(point, run.message)
+    return run
 
 
 def _result(future: Any, point: Point) -> CaseRun:
-    """A finished point, or its crash as a result."""
+    """A finished point of the local pool, or its crash as a result."""
     try:
         return future.result()  # type: ignore[no-any-return]
     except Exception as exc:  # a dead worker or a broken pool: this point crashed
