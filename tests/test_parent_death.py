@@ -6,6 +6,7 @@ sends SIGKILL or SIGTERM, and waits for every one of them to end. Nothing depend
 machine's speed: every wait polls for a condition, under a generous limit.
 """
 
+import os
 import signal
 import subprocess
 import sys
@@ -23,7 +24,9 @@ READY_S = 300.0
 """For a run to start and reach its fault, on a loaded machine."""
 GONE_S = 60.0
 """For every process of a stopped run to end (the kernel's signal is immediate)."""
-MESSAGE = "qpbench: interrupted by SIGTERM; finished cases are saved"
+MESSAGES = {"SIGTERM": (143, "qpbench: interrupted by SIGTERM; finished cases are saved"),
+            "SIGINT": (130, "qpbench: interrupted; finished cases are saved")}
+"""Exit codes (128 + the signal, as a shell reports a process that it ended) and lines."""
 MPC = ["--track", "loop", "--no-replay", "-q", "--solve-timeout", "600"]
 GRID = """
 [grid]
@@ -59,7 +62,7 @@ class Run:
         self.stdout, self.stderr = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
         with self.stdout.open("w") as out, self.stderr.open("w") as err:
             self.proc = subprocess.Popen([*head, *args], stdout=out, stderr=err,
-                                         stdin=subprocess.DEVNULL)
+                                         stdin=subprocess.DEVNULL, start_new_session=True)
         self.tree = {}
 
     def ready(self):
@@ -100,13 +103,17 @@ def run_of(tmp_path):
 @pytest.mark.parametrize(("scenario", "name"), [
     ("guard", "SIGKILL"), ("guard", "SIGTERM"), ("jobs", "SIGKILL"), ("jobs", "SIGTERM"),
     ("sweep", "SIGKILL"), ("sweep", "SIGTERM"), ("lmpc", "SIGKILL"),
+    ("jobs", "SIGINT"), ("sweep", "SIGINT"),  # Ctrl-C: to the whole process group
 ])
 def test_a_run_stopped_mid_case_leaves_no_process_and_keeps_finished_cases(
         run_of, scenario, name):
     sig = signal.Signals[name]
     run = run_of(scenario)
     tree = run.ready()
-    run.proc.send_signal(sig)
+    if sig == signal.SIGINT:
+        os.killpg(run.proc.pid, sig)  # the run leads its own group, as in a terminal
+    else:
+        run.proc.send_signal(sig)
     code = run.proc.wait(timeout=GONE_S)
     wait_for(lambda: not left(tree), GONE_S,
              f"every process of the run ended (left: {sorted(left(tree))} of {sorted(tree)})")
@@ -116,7 +123,7 @@ def test_a_run_stopped_mid_case_leaves_no_process_and_keeps_finished_cases(
     if sig == signal.SIGKILL:
         assert code == -signal.SIGKILL
         return
-    assert code == 143  # 128 + SIGTERM, as a shell reports a process SIGTERM ended
     err = run.stderr.read_text()
-    assert err.splitlines()[-1] == MESSAGE and "Traceback" not in err
+    assert (code, err.splitlines()[-1]) == MESSAGES[name]
+    assert "Traceback" not in err  # nor any from a worker
     assert len(cases) == 1  # the case in flight is not saved as if it had finished
