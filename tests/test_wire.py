@@ -35,7 +35,9 @@ def test_a_good_payload_round_trips_exactly(flown):
     as_json = json.dumps(run.entry, sort_keys=True, default=json_default)
     assert json.dumps(back.entry, sort_keys=True) == as_json
     assert len(back.rows) == len(run.rows) > 100
-    assert [repr(r) for r in back.rows] == [repr(tuple(r)) for r in run.rows]  # NaN too
+    # NaN too; a status is its text (a str-valued Status member in the local rows)
+    assert [repr(r) for r in back.rows] == [
+        repr(tuple(str(v) if isinstance(v, str) else v for v in r)) for r in run.rows]
     nan_row = (*run.rows[0][:-1], float("nan"))  # a residual that was not computed
     assert math.isnan(decode(wire.encode_run(CaseRun(run.entry, [nan_row], {}))).rows[0][-1])
     assert set(back.traces) == set(run.traces)
