@@ -221,3 +221,22 @@ def test_what_a_dask_worker_returns_is_refused_in_one_line_unless_it_is_a_result
         "qpbench: error: refused what the Dask cluster returned for point mpc/piqp/")
     assert why in err[0]
     assert "reduce" not in Hostile.touched and "repr" not in Hostile.touched
+
+
+def test_a_sweep_claims_its_out_as_a_run_does(tmp_path, capsys):
+    from qpbench.results.outdir import claim
+
+    grid = sweep_file(tmp_path)
+    out = tmp_path / "held"
+    with claim(out):  # another qpbench command holds it
+        assert main(["sweep", str(grid), "--out", str(out), "--jobs", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "in use by another qpbench command" in err[0]
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("the user's")
+    assert main(["sweep", str(grid), "--out", str(mine), "--jobs", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not empty (notes.txt)" in err[0]
+    assert (mine / "notes.txt").read_text() == "the user's"
+    assert sorted(p.name for p in mine.iterdir()) == ["notes.txt"]

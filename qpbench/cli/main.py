@@ -22,6 +22,7 @@ from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
 from qpbench.results.files import load_results
 from qpbench.results.inputs import stored_track_file
+from qpbench.results.outdir import check_fresh, claim
 from qpbench.run.sweep import sweep_command
 from qpbench.solvers import MODES, PROFILES
 
@@ -73,11 +74,17 @@ def _replay(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def _sweep(args: argparse.Namespace, argv: list[str]) -> int:
-    """``qpbench sweep FILE``: run the grid, then write its report."""
-    code = sweep_command(args.file, args.out, argv, args.jobs, args.scheduler,
-                         opt.settings(args.set), args.overwrite, print,
-                         args.case_timeout, args.solve_timeout)
-    print(f"report: {write_report(args.out)}")
+    """``qpbench sweep FILE``: run the grid, then write its report.
+
+    ``--out`` is claimed as a run claims it: locked while the sweep runs, and refused
+    when it holds anything but a run's results that ``--overwrite`` replaces.
+    """
+    settings = opt.settings(args.set)
+    with claim(args.out):
+        check_fresh(args.out, args.overwrite, ())
+        code = sweep_command(args.file, args.out, argv, args.jobs, args.scheduler, settings,
+                             args.overwrite, print, args.case_timeout, args.solve_timeout)
+        print(f"report: {write_report(args.out)}")
     return code
 
 
