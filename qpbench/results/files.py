@@ -8,6 +8,7 @@ sees half a file and a crash never loses what was already written.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import datetime as dt
 import io
@@ -25,19 +26,37 @@ import numpy as np
 
 from qpbench import __version__
 from qpbench.errors import ResultsError
+from qpbench.results.readers import Unreadable, one_line, read_csv, read_json, read_npz
+from qpbench.results.schema import RESULTS, SchemaError, check
 
 FORMAT = "qpbench-results"
 VERSION = 1
 
 
 def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    """Write ``data`` to ``path`` through a temporary file and a rename.
+
+    Raises
+    ------
+    ResultsError
+        When the file cannot be written (a full disk, a missing or read-only directory).
+        The temporary file is removed, and whatever ``path`` held is left as it was.
+
+    """
     tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        if isinstance(exc, OSError):
+            raise ResultsError(f"cannot write '{path}': {exc.strerror or one_line(exc)}") \
+                from exc
+        raise
 
 
 def cpu_model() -> str:
@@ -128,15 +147,17 @@ class ResultsWriter:
         doc = load_results(out)
         writer = cls(out, doc["meta"], columns)
         try:
-            with open(out / "solves.csv", newline="") as fh:
-                rows = list(csv.reader(fh))
-            with np.load(out / "laps.npz", allow_pickle=False) as data:
-                traces = {key: data[key] for key in data.files}
-        except (OSError, ValueError) as exc:
-            raise ResultsError(f"cannot resume '{out}': its tables are unreadable ({exc})") \
-                from exc
+            rows = list(read_csv(out / "solves.csv"))
+            traces = read_npz(out / "laps.npz")
+        except (OSError, Unreadable) as exc:
+            raise ResultsError(f"cannot resume '{out}': its tables are unreadable "
+                               f"({_why(exc)})") from exc
         if not rows or tuple(rows[0]) != writer.columns:
             raise ResultsError(f"cannot resume '{out}': solves.csv has other columns")
+        short = next((i for i, row in enumerate(rows) if len(row) != len(columns)), None)
+        if short is not None:
+            raise ResultsError(f"cannot resume '{out}': row {short + 1} of solves.csv has "
+                               f"{len(rows[short])} fields, not {len(columns)}")
         kept = {c["id"] for c in doc["cases"]}
         writer.cases = list(doc["cases"])
         csv.writer(writer._csv).writerows(r for r in rows[1:] if r and r[0] in kept)
@@ -179,20 +200,45 @@ def json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
+def _why(exc: BaseException) -> str:
+    """Why a file could not be read, in a few words."""
+    if isinstance(exc, OSError):
+        return f"{exc.strerror or one_line(exc)}" + (f": '{exc.filename}'" if exc.filename else "")
+    return one_line(exc)
+
+
 def load_results(path: Path) -> dict[str, Any]:
-    """Read and check a ``results.json`` (a file or the directory holding one)."""
+    """Read and check a ``results.json`` (a file or the directory holding one).
+
+    Raises
+    ------
+    ResultsError
+        In one line naming the file, when it cannot be read, is not a qpbench results
+        file of this version, or lacks (or mistypes) a value its readers need.
+
+    """
     path = path / "results.json" if path.is_dir() else path
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = read_json(path)
     except OSError as exc:
         raise ResultsError(f"cannot read results '{path}': {exc.strerror or exc}") from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ResultsError(f"results '{path}' is not valid JSON (truncated or corrupt?)") from exc
+    except Unreadable as exc:
+        raise ResultsError(f"results '{path}' is unreadable: {exc}") from exc
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise ResultsError(f"'{path}' is not a qpbench results file")
     if doc.get("version") != VERSION:
         raise ResultsError(
-            f"results '{path}' has format version {doc.get('version')!r}; "
+            f"results '{path}' has format version {_version(doc.get('version'))}; "
             f"this qpbench reads version {VERSION}"
         )
+    try:
+        check(doc, RESULTS, "results")
+    except SchemaError as exc:
+        raise ResultsError(f"'{path}' is damaged: {exc}") from exc
     return doc
+
+
+def _version(value: Any) -> str:
+    """A version as found in a file, shortened to fit a line."""
+    text = repr(value)
+    return text if len(text) <= 20 else text[:17] + "..."
