@@ -12,12 +12,14 @@ is kept in pyplot's registry of open figures.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from qpbench.results.files import atomic_write
 from qpbench.world.geometry import Centreline
 from qpbench.world.track import Track
 
@@ -33,9 +35,25 @@ def _figure(width: float, height: float) -> Figure:
     return fig
 
 
+def image_formats() -> list[str]:
+    """The formats a figure is written in, by suffix (``png``, ``pdf``, ``svg``...).
+
+    Matplotlib's own, less those that need more than matplotlib (``pgf`` needs LaTeX) or
+    lose transparency (``eps``, ``ps``).
+    """
+    usable = {"png", "pdf", "svg", "jpg", "jpeg", "tif", "tiff", "webp"}
+    return sorted(usable & set(FigureCanvasAgg.get_supported_filetypes()))
+
+
 def _save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` to ``path`` (its format named by the suffix) through a rename.
+
+    A full disk leaves no half-drawn image behind, only the one that was there.
+    """
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format=path.suffix[1:].lower() or "png", dpi=110)
+    atomic_write(path, buf.getvalue())
     return path
 
 

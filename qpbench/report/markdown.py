@@ -8,36 +8,43 @@ in ``DIR/figures/``. It runs at the end of every ``qpbench run`` and again with
 
 from __future__ import annotations
 
-import csv
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from qpbench.errors import QPBenchError
+from qpbench.errors import ResultsError
 from qpbench.report import figures
 from qpbench.report.choice import call_ms, recommend, success_rate
+from qpbench.report.inputs import lap_traces, read_replay, read_traces, solve_columns
 from qpbench.results.files import atomic_write, load_results
 from qpbench.world.track import Track
 from qpbench.world.track_file import load_track, parse_track
 
+Laps = dict[str, dict[str, np.ndarray]]
+"""The laps the figures show: their traces by label."""
+
 
 def write_report(out: Path) -> Path:
-    """Render ``out/report.md`` and its figures from the run's files."""
+    """Render ``out/report.md`` and its figures from the run's files.
+
+    Every file is checked before a figure is drawn: a damaged one is a
+    :class:`~qpbench.errors.QPBenchError` of one line naming it, and nothing is written.
+    """
     doc = load_results(out)
-    cases = doc["cases"]
-    meta = doc["meta"]
-    try:
-        with np.load(out / "laps.npz", allow_pickle=False) as data:
-            traces = {key: data[key] for key in data.files}
-    except (OSError, ValueError) as exc:
-        raise QPBenchError(f"cannot read the lap traces in '{out}': {exc}") from exc
-    calls, accuracy = _solve_columns(out / "solves.csv")
-    replay = _replay(out / "replay.json")
+    cases, meta = doc["cases"], doc["meta"]
+    traces = read_traces(out / "laps.npz")
+    shown = {label: lap_traces(traces, case, lap, out / "laps.npz")
+             for label, case, lap in _shown_laps(cases)}
+    calls, accuracy = solve_columns(out / "solves.csv", {c["id"] for c in cases})
+    replay = read_replay(out / "replay.json")
+    track = _track(meta, cases, out)
     fig_dir = out / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    drawn = _figures(_track(meta, cases), cases, traces, calls, replay, fig_dir)
+    try:
+        fig_dir.mkdir(exist_ok=True)
+    except OSError as exc:
+        raise ResultsError(f"cannot create '{fig_dir}': {exc.strerror or exc}") from exc
+    drawn = _figures(track, cases, shown, calls, replay, fig_dir)
     lines = _header(meta) + _summary_table(cases, accuracy) + _settings_section(cases)
     lines += _figure_section(drawn, out)
     lines += _sweep_section(meta, cases, fig_dir, out)
@@ -47,42 +54,13 @@ def write_report(out: Path) -> Path:
     return path
 
 
-def _track(meta: dict[str, Any], cases: list[dict[str, Any]]) -> Track:
+def _track(meta: dict[str, Any], cases: list[dict[str, Any]], out: Path) -> Track:
+    """The run's track: as stored in its metadata, else the first case's by name."""
     if "track" in meta:
-        return parse_track(meta["track"])
+        return parse_track(meta["track"], f"'{out / 'results.json'}' (meta.track)")
+    if not cases:
+        raise ResultsError(f"'{out / 'results.json'}' names no track: no case, no meta.track")
     return load_track(cases[0]["track"])
-
-
-def _solve_columns(path: Path) -> tuple[dict[str, np.ndarray], dict[str, float]]:
-    """Per case: the backend call times (ms) and the median of max(primal, dual) relative."""
-    calls: dict[str, list[float]] = {}
-    worst: dict[str, list[float]] = {}
-    try:
-        with open(path, newline="") as fh:
-            for row in csv.DictReader(fh):
-                case = row["case"]
-                calls.setdefault(case, []).append(float(row["call_ns"]) / 1e6)
-                p, d = float(row["primal_residual_rel"]), float(row["dual_residual_rel"])
-                worst.setdefault(case, []).append(max(p, d) if np.isfinite(d) else np.nan)
-    except (OSError, KeyError, ValueError) as exc:
-        raise QPBenchError(f"cannot read '{path}': {exc}") from exc
-    accuracy = {c: float(np.nanmedian(v)) if np.isfinite(v).any() else float("nan")
-                for c, v in worst.items()}
-    return {c: np.array(v) for c, v in calls.items()}, accuracy
-
-
-def _replay(path: Path) -> dict[str, Any] | None:
-    if not path.exists():
-        return None
-    try:
-        return dict(json.loads(path.read_text()))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise QPBenchError(f"cannot read '{path}': {exc}") from exc
-
-
-def _lap(traces: dict[str, np.ndarray], case: str, lap: int) -> dict[str, np.ndarray]:
-    prefix = f"{case}/lap{lap}/"
-    return {k[len(prefix):]: v for k, v in traces.items() if k.startswith(prefix)}
 
 
 def _shown_laps(cases: list[dict[str, Any]]) -> list[tuple[str, str, int]]:
@@ -99,10 +77,9 @@ def _shown_laps(cases: list[dict[str, Any]]) -> list[tuple[str, str, int]]:
     return shown
 
 
-def _figures(track: Track, cases: list[dict[str, Any]], traces: dict[str, np.ndarray],
+def _figures(track: Track, cases: list[dict[str, Any]], shown: Laps,
              calls: dict[str, np.ndarray], replay: dict[str, Any] | None,
              fig_dir: Path) -> dict[str, Path]:
-    shown = {label: _lap(traces, case, lap) for label, case, lap in _shown_laps(cases)}
     drawn = {"track": figures.track_3d(track, {k: v["position"] for k, v in shown.items()},
                                        fig_dir / "track.png")}
     curves = {c["id"]: [lap["lap_time_s"] for lap in c["laps"]]
@@ -138,7 +115,8 @@ def _header(meta: dict[str, Any]) -> list[str]:
         f", Python {meta['python']}, "
         f"NumPy {meta['numpy']}; solvers: {versions or 'none'}",
         f"- started {meta['start_time']}", "",
-    ] + ([f"**Measured under parallel load**: {meta['jobs']} cases ran side by side, so "
+    ] + ([f"**Measured under parallel load**: {meta.get('jobs', 'several')} cases ran side "
+          "by side, so "
           "their times are not those of a quiet machine.", ""]
          if meta.get("parallel_load") else [])
 
