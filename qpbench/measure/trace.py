@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import io
 import json
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,7 +34,10 @@ import scipy.sparse as sp
 from formulations.qp import Block, Layout, QPUpdate, SparseQP, WarmStart
 from qpbench import __version__
 from qpbench.errors import TraceError
+from qpbench.measure.trace_check import KEYS, check_trace
 from qpbench.results.files import atomic_write
+from qpbench.results.readers import Unreadable, one_line, read_npz
+from qpbench.results.schema import SchemaError
 
 FORMAT = "qpbench-trace"
 VERSION = 1
@@ -153,36 +155,73 @@ class Trace:
                          a["hint_y"][k].copy() if a["has_hint_y"][k] else None)
 
 
-_KEYS = ("P_indptr", "P_indices", "P_data", "A_indptr", "A_indices", "A_data", "A_changing",
-         "A_vals", "q0", "l0", "u0", "q_cols", "l_cols", "u_cols", "q_vals", "l_vals",
-         "u_vals", "has_hint", "has_hint_y", "hint_x", "hint_y")
-
-
 def load_trace(path: Path) -> Trace:
-    """Read and check a trace file."""
+    """Read and check a trace file.
+
+    Every array's type, shape and values are checked (:mod:`qpbench.measure.trace_check`),
+    so that a damaged or forged trace is one :class:`~qpbench.errors.TraceError` naming
+    the file, never a failure later on.
+    """
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
+        arrays = read_npz(path)
     except FileNotFoundError:
         raise TraceError(f"no such trace file: '{path}'") from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise TraceError(f"'{path}' is not a readable trace file ({exc})") from exc
-    try:
-        meta = json.loads(str(arrays.pop("meta")))
-    except (KeyError, json.JSONDecodeError):
-        raise TraceError(f"'{path}' is not a qpbench trace (no metadata)") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise TraceError(f"'{path}' is not a qpbench trace")
-    if meta.get("version") != VERSION:
-        raise TraceError(f"trace '{path}' has format version {meta.get('version')!r}; "
-                         f"this qpbench reads version {VERSION}")
-    missing = [key for key in _KEYS if key not in arrays]
+    except (OSError, Unreadable) as exc:
+        raise TraceError(f"'{path}' is not a readable trace file ({_why(exc)})") from exc
+    meta = _meta(arrays.pop("meta", None), path)
+    missing = [key for key in KEYS if key not in arrays]
     if missing:
         raise TraceError(f"trace '{path}' lacks {', '.join(missing)}")
     steps = meta.get("steps")
-    if not isinstance(steps, int) or len(arrays["A_vals"]) != steps or steps < 1:
+    if not isinstance(steps, int) or steps < 1 or len(arrays["A_vals"]) != steps:
         raise TraceError(f"trace '{path}' is truncated: its step count does not match its data")
-    return Trace(meta, arrays)
+    try:
+        check_trace(meta, arrays)
+    except SchemaError as exc:
+        raise TraceError(f"trace '{path}' is damaged: {exc}") from exc
+    trace = Trace(meta, arrays)
+    _check_split(trace, path)
+    return trace
+
+
+def _why(exc: BaseException) -> str:
+    return exc.strerror or one_line(exc) if isinstance(exc, OSError) else one_line(exc)
+
+
+def _meta(stored: np.ndarray | None, path: Path) -> dict[str, Any]:
+    """The trace's metadata: a JSON object in a text array, of this format and version."""
+    if stored is None or stored.dtype.kind != "U" or stored.ndim != 0:
+        raise TraceError(f"'{path}' is not a qpbench trace (no metadata)")
+    try:
+        meta = json.loads(str(stored), parse_constant=_no_constant)
+    except (ValueError, RecursionError):  # not JSON, NaN, an integer of too many digits
+        raise TraceError(f"'{path}' is not a qpbench trace (its metadata is not JSON)") \
+            from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise TraceError(f"'{path}' is not a qpbench trace")
+    if meta.get("version") != VERSION:
+        version = repr(meta.get("version"))[:20]
+        raise TraceError(f"trace '{path}' has format version {version}; "
+                         f"this qpbench reads version {VERSION}")
+    return meta
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} in a trace's metadata")
+
+
+def _check_split(trace: Trace, path: Path) -> None:
+    """The row kinds hold: each ``bounds`` row one fixed identity entry (as backends read it)."""
+    from formulations.split import Split
+
+    qp = trace.qp()
+    try:
+        split = Split(qp)
+    except ValueError as exc:  # Split states the rule a layout's row kinds break
+        raise TraceError(f"trace '{path}' is damaged: {exc}") from exc
+    fixed = np.isin(qp.A.indices, split.box_rows)
+    if fixed[trace.arrays["A_changing"]].any():
+        raise TraceError(f"trace '{path}' is damaged: it changes entries of 'bounds' rows")
 
 
 def export_qp(trace: Trace, step: int, path: Path) -> None:
@@ -212,18 +251,44 @@ def export_qp(trace: Trace, step: int, path: Path) -> None:
 
 
 def load_qp(path: Path) -> Any:
-    """Read a file written by :func:`export_qp` as a ``qpsolvers.Problem``."""
+    """Read a file written by :func:`export_qp` as a ``qpsolvers.Problem``, checked.
+
+    Every matrix must be a valid CSC matrix of ``n`` columns (``P`` square) and every
+    vector of the length its matrix gives, else a :class:`~qpbench.errors.TraceError`.
+    """
     import qpsolvers
 
     try:
-        with np.load(path, allow_pickle=False) as data:
-            a = {key: data[key] for key in data.files}
-        matrices = {
-            name: sp.csc_matrix((a[f"{name}_data"], a[f"{name}_indices"], a[f"{name}_indptr"]),
-                                shape=tuple(a[f"{name}_shape"]))
-            for name in ("P", "G", "A")
-        }
-        return qpsolvers.Problem(matrices["P"], a["q"], matrices["G"], a["h"], matrices["A"],
-                                 a["b"], a["lb"], a["ub"])
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
-        raise TraceError(f"'{path}' is not an exported QP ({exc})") from exc
+        a = read_npz(path)
+    except (OSError, Unreadable) as exc:
+        raise TraceError(f"'{path}' is not an exported QP ({_why(exc)})") from exc
+    missing = [k for k in (*_QP_VECTORS, *(f"{m}_{p}" for m in "PGA" for p in _CSC)) if k not in a]
+    if missing:
+        raise TraceError(f"'{path}' is not an exported QP (it lacks {', '.join(missing)})")
+    P, G, A = (_csc(a, name, path) for name in "PGA")
+    n = P.shape[1]
+    sizes = {"q": n, "h": G.shape[0], "b": A.shape[0], "lb": n, "ub": n}
+    if P.shape[0] != n or G.shape[1] != n or A.shape[1] != n or any(
+            a[key].shape != (size,) or a[key].dtype.kind != "f" for key, size in sizes.items()):
+        raise TraceError(f"'{path}' is not an exported QP (its shapes do not fit together)")
+    return qpsolvers.Problem(P, a["q"], G, a["h"], A, a["b"], a["lb"], a["ub"])
+
+
+_QP_VECTORS = ("q", "h", "b", "lb", "ub")
+_CSC = ("data", "indices", "indptr", "shape")
+
+
+def _csc(a: dict[str, np.ndarray], name: str, path: Path) -> sp.csc_matrix:
+    """The CSC matrix ``name`` of an exported QP, its pattern checked in full."""
+    shape = a[f"{name}_shape"]
+    try:
+        if shape.shape != (2,) or shape.dtype.kind not in "iu" or a[f"{name}_data"].dtype.kind \
+                != "f":
+            raise ValueError("a shape of two whole numbers and float values are needed")
+        matrix = sp.csc_matrix((a[f"{name}_data"], a[f"{name}_indices"], a[f"{name}_indptr"]),
+                               shape=(int(shape[0]), int(shape[1])))
+        matrix.check_format(full_check=True)
+    except (ValueError, TypeError, OverflowError) as exc:  # scipy's own checks of a pattern
+        raise TraceError(f"'{path}' is not an exported QP ({name}: {one_line(exc)})") \
+            from exc
+    return matrix
