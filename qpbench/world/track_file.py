@@ -31,6 +31,11 @@ CLOSURE_TOL_M = 1e-3
 CLOSURE_TOL_DEG = 0.01
 """Largest heading difference between the centreline's end and start, in degrees."""
 
+MAX_TRACK_BYTES = 1 << 22
+"""Largest track file read (4 MiB: tens of thousands of segments)."""
+MAX_NAME = 200
+"""Longest track name, in characters."""
+
 _TRACK_KEYS = {"name", "width", "height", "segments"}
 _SEGMENT_KEYS = {"length", "radius", "angle", "vertical"}
 
@@ -53,8 +58,11 @@ def load_track(name_or_path: str | Path) -> Track:
     text, label = _read_track_text(str(name_or_path))
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise TrackError(f"track {label}: not valid TOML: {exc}") from exc
+    except RecursionError:
+        raise TrackError(f"track {label}: not valid TOML: nested too deeply") from None
+    except ValueError as exc:  # TOMLDecodeError, or an integer of too many digits
+        raise TrackError(f"track {label}: not valid TOML: {' '.join(str(exc).split())}") \
+            from exc
     return parse_track(data, label)
 
 
@@ -66,23 +74,38 @@ def _read_track_text(name_or_path: str) -> tuple[str, str]:
     if not path.is_file():
         known = ", ".join(bundled_tracks())
         raise TrackError(
-            f"track '{name_or_path}': no such file and no bundled track of that name "
+            f"track {name_or_path!r}: no such file and no bundled track of that name "
             f"(bundled: {known})"
         )
+    label = repr(str(path))
     try:
-        return path.read_text(encoding="utf-8"), f"'{path}'"
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TrackError(f"track '{path}': cannot read: {exc}") from exc
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_TRACK_BYTES + 1)
+        if len(data) > MAX_TRACK_BYTES:
+            raise TrackError(f"track {label}: larger than {MAX_TRACK_BYTES} bytes")
+        return data.decode("utf-8"), label
+    except OSError as exc:
+        raise TrackError(f"track {label}: cannot read: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError:
+        raise TrackError(f"track {label}: cannot read: not UTF-8 text") from None
 
 
 def parse_track(data: dict[str, Any], label: str = "<data>") -> Track:
-    """Build and validate a :class:`Track` from parsed TOML data."""
+    """Build and validate a :class:`Track` from parsed TOML (or JSON) data.
+
+    The data is untrusted: anything but a valid track is a :class:`TrackError`.
+    """
+    if not isinstance(data, dict):
+        raise TrackError(f"track {label}: must be a table, got {type(data).__name__}")
     unknown = set(data) - _TRACK_KEYS
     if unknown:
-        raise TrackError(f"track {label}: unknown key(s) {sorted(unknown)}")
-    name = data.get("name", Path(label.strip("'")).stem)
+        raise TrackError(f"track {label}: unknown key(s) {sorted(map(str, unknown))}")
+    name = data.get("name", Path(label.strip("'\"")).stem)
     if not isinstance(name, str):
         raise TrackError(f"track {label}: 'name' must be a string")
+    if not name.isprintable() or not 0 < len(name) <= MAX_NAME:
+        raise TrackError(f"track {label}: 'name' must be one line of printable text, at most "
+                         f"{MAX_NAME} characters")
     width = _number(data, "width", f"track {label}")
     height = _number(data, "height", f"track {label}")
     raw_segments = data.get("segments")
@@ -105,9 +128,13 @@ def _number(table: dict[str, Any], key: str, where: str) -> float:
     value = table[key]
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise TrackError(f"{where}: '{key}' must be a number, got {type(value).__name__}")
-    if not math.isfinite(value):
+    try:
+        number = float(value)
+    except OverflowError:
+        raise TrackError(f"{where}: '{key}' is too large ({len(str(value))} digits)") from None
+    if not math.isfinite(number):
         raise TrackError(f"{where}: '{key}' must be finite, got {value}")
-    return float(value)
+    return number
 
 
 def _parse_segment(raw: Any, where: str, half_width: float, half_height: float) -> Segment:
@@ -129,6 +156,9 @@ def _parse_segment(raw: Any, where: str, half_width: float, half_height: float) 
         if angle <= 0:
             raise TrackError(f"{where}: 'angle' must be positive (degrees), got {angle}")
         length = math.radians(angle) * abs(radius)
+        if not math.isfinite(length):
+            raise TrackError(f"{where}: an arc of {angle:g} deg at radius {radius:g} m is "
+                             "longer than any number")
     else:
         length = _positive_length(raw, where)
     half, what = (half_height, "half-height") if vertical else (half_width, "half-width")
@@ -157,7 +187,7 @@ def _positive_length(raw: dict[str, Any], where: str) -> float:
 
 def _check_closure(track: Track, where: str) -> None:
     gap_m, gap_deg = closure_gap(track)
-    if gap_m > CLOSURE_TOL_M or gap_deg > CLOSURE_TOL_DEG:
+    if not (gap_m <= CLOSURE_TOL_M and gap_deg <= CLOSURE_TOL_DEG):  # NaN fails too
         raise TrackError(
             f"{where}: does not close on itself: the end is {gap_m:.4g} m from the start "
             f"and its heading is off by {gap_deg:.4g} deg "
