@@ -39,6 +39,7 @@ from typing import Any
 
 from qpbench.control.scenario import CONSTRAINTS, World
 from qpbench.errors import ConfigError, QPBenchError
+from qpbench.results.readers import Unreadable, one_line, read_bounded
 from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case, RunOptions
 from qpbench.run.flight import run_case
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun, solve_summary
@@ -57,6 +58,13 @@ GRID_DEFAULTS = {"modes": list(DEFAULTS.modes), "profiles": list(DEFAULTS.profil
                  "safe_set_points": [DEFAULTS.safe_set_points], "tracks": [DEFAULTS.track],
                  "laps": [DEFAULTS.laps]}
 SWEPT_NUMBERS = ("horizon", "safe_set_points", "laps")
+GRID_LIMITS = {"horizon": 1000, "safe_set_points": 10_000, "laps": 1000}
+"""Largest value of each number in a grid: far past any sensible one (the paper's are 30,
+60 and 30), short of a QP that does not fit in memory."""
+MAX_GRID_VALUES = 1000
+"""Most values one grid key may list."""
+MAX_SWEEP_BYTES = 1 << 20
+"""Largest sweep file read (1 MiB)."""
 
 
 @dataclass(frozen=True)
@@ -83,25 +91,40 @@ class Point:
 
 
 def load_sweep(path: Path) -> list[Point]:
-    """Read and check a sweep file; every combination of its grid, in order."""
+    """Read and check a sweep file; every combination of its grid, in order.
+
+    The file is untrusted: anything but a valid grid is a :class:`ConfigError` of one line.
+    """
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        text = read_bounded(Path(path), MAX_SWEEP_BYTES).decode("utf-8")
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"no such sweep file: '{path}'") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read sweep file '{path}': {exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"sweep '{path}': not valid TOML: {exc}") from exc
+    except OSError as exc:
+        raise ConfigError(f"cannot read sweep file '{path}': {exc.strerror or exc}") from exc
+    except (UnicodeDecodeError, Unreadable) as exc:
+        raise ConfigError(f"cannot read sweep file '{path}': {one_line(exc)}") from exc
+    except RecursionError:
+        raise ConfigError(f"sweep '{path}': not valid TOML: nested too deeply") from None
+    except ValueError as exc:  # TOMLDecodeError, or an integer of too many digits
+        raise ConfigError(f"sweep '{path}': not valid TOML: {one_line(exc)}") from exc
     unknown = set(data) - {"sweep", "grid"}
     if unknown or "grid" not in data:
         raise ConfigError(f"sweep '{path}': needs a [grid] table and at most a [sweep] table"
                           + (f", not {sorted(unknown)}" if unknown else ""))
     grid = _grid(data["grid"], f"sweep '{path}'")
-    controllers = data.get("sweep", {}).get("controllers", ["mpc"])
+    return _points(_controllers(data.get("sweep", {}), f"sweep '{path}'"), grid)
+
+
+def _controllers(raw: Any, where: str) -> list[str]:
+    """The ``[sweep]`` table's controllers (MPC alone by default)."""
+    if not isinstance(raw, dict) or set(raw) - {"controllers"}:
+        raise ConfigError(f"{where}: [sweep] must be a table holding at most 'controllers'")
+    controllers = raw.get("controllers", ["mpc"])
     if not isinstance(controllers, list) or not controllers or \
-            any(c not in CONTROLLERS for c in controllers):
-        raise ConfigError(f"sweep '{path}': controllers must be a list of {CONTROLLERS}")
-    return _points(controllers, grid)
+            any(not isinstance(c, str) or c not in CONTROLLERS for c in controllers):
+        raise ConfigError(f"{where}: controllers must be a list of {CONTROLLERS}")
+    return controllers
 
 
 def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
@@ -115,13 +138,7 @@ def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
         raise ConfigError(f"{where}: the grid needs 'solvers'")
     grid = {**GRID_DEFAULTS, **raw}
     for key, kind in GRID_KEYS.items():
-        values = grid[key]
-        if not isinstance(values, list) or not values or \
-                any(type(v) is not kind for v in values):
-            raise ConfigError(f"{where}: grid '{key}' must be a non-empty list of "
-                              f"{kind.__name__}s, got {values!r}")
-        if kind is int and any(v < 1 for v in values):
-            raise ConfigError(f"{where}: grid '{key}' values must be at least 1, got {values}")
+        _check_values(key, kind, grid[key], where)
     for key, allowed in (("modes", MODES), ("profiles", PROFILES),
                          ("constraints", CONSTRAINTS)):
         bad = [v for v in grid[key] if v not in allowed]
@@ -132,6 +149,30 @@ def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
     for track in grid["tracks"]:
         load_track(track)  # a bad track is an error now, not in a worker
     return grid
+
+
+def _check_values(key: str, kind: type, values: Any, where: str) -> None:
+    """A grid key's values: a short non-empty list of ``kind``.
+
+    Names are one line each; numbers run from 1 to their :data:`GRID_LIMITS`.
+    """
+    if not isinstance(values, list) or not 0 < len(values) <= MAX_GRID_VALUES or \
+            any(type(v) is not kind for v in values):
+        raise ConfigError(f"{where}: grid '{key}' must be a non-empty list of "
+                          f"{kind.__name__}s (at most {MAX_GRID_VALUES}), got {_shown(values)}")
+    if kind is str and any(not v.isprintable() or len(v) > 1000 for v in values):
+        raise ConfigError(f"{where}: grid '{key}' values must be one line of printable text")
+    limit = GRID_LIMITS.get(key)
+    if limit is not None and any(not 1 <= v <= limit for v in values):
+        raise ConfigError(f"{where}: grid '{key}' values must be at least 1 and at most "
+                          f"{limit}, got {_shown(values)}")
+
+
+def _shown(values: Any) -> str:
+    """A value of a sweep file, shortened to fit a line."""
+    text = repr(values) if not isinstance(values, list) or len(values) <= 20 else \
+        f"a list of {len(values)}"
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _points(controllers: list[str], grid: dict[str, list[Any]]) -> list[Point]:
