@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
-from qpbench.errors import ConfigError, QPBenchError
+from qpbench.errors import ConfigError, QPBenchError, UsageError
 from qpbench.measure.trace import export_qp, load_trace
 from qpbench.report import figures
 from qpbench.report.compare import compare, github_benchmark
@@ -51,11 +52,29 @@ def report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _output_file(path: Path, option: str = "--out") -> None:
+    """Refuse an output file whose directory does not exist, before any work."""
+    if path.is_dir():
+        raise UsageError(f"{option} '{path}' is a directory; name a file")
+    if not path.parent.is_dir():
+        raise UsageError(f"{option} '{path}': no directory '{path.parent}'")
+
+
 def export(args: argparse.Namespace) -> int:
     """``qpbench export TRACE --step K --out FILE``."""
+    _output_file(args.out)
     export_qp(load_trace(args.trace), args.step, args.out)
     print(f"wrote QP {args.step} of {args.trace} to {args.out}")
     return 0
+
+
+def file_stem(name: str) -> str:
+    """``name`` made a safe file name: letters, digits, ``-`` and ``_``, never a path.
+
+    A track's name is its file's content: ``../x`` must not choose where qpbench writes.
+    """
+    stem = "_".join(re.findall(r"[A-Za-z0-9_-]+", name))[:100].lstrip("-")
+    return stem or "track"
 
 
 def compare_runs(args: argparse.Namespace) -> int:
@@ -80,8 +99,13 @@ def compare_runs(args: argparse.Namespace) -> int:
 
 def draw_track(args: argparse.Namespace) -> int:
     """``qpbench track FILE``: validate, describe and draw a track."""
+    if args.out is not None:
+        _output_file(args.out)
+        if args.out.suffix[1:].lower() not in figures.image_formats():
+            raise UsageError(f"--out '{args.out}': a track is drawn as "
+                             f"{', '.join(figures.image_formats())}; name a file ending in one")
     track = load_track(args.file)
-    out = args.out if args.out is not None else Path(f"{track.name}.png")
+    out = args.out if args.out is not None else Path(f"{file_stem(track.name)}.png")
     figures.track_3d(track, {}, out)
     arcs = sum(1 for seg in track.segments if seg.is_arc)
     print(f"track '{track.name}': {track.length:.2f} m, {len(track.segments)} segments "

@@ -38,6 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     except QPBenchError as exc:
         print(f"qpbench: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file or directory the command writes: full, read-only, gone
+        where = f": '{exc.filename}'" if exc.filename else ""
+        print(f"qpbench: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("qpbench: interrupted; finished cases are saved", file=sys.stderr)
         return 130
