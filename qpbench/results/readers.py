@@ -26,8 +26,8 @@ from typing import IO, Any
 
 import numpy as np
 
-MAX_TEXT_BYTES = 1 << 30
-"""Largest JSON, TOML or CSV file read whole (1 GiB; a 30-lap run's results.json is ~1 MB)."""
+MAX_TEXT_BYTES = 1 << 28
+"""Largest JSON file read whole (256 MiB; a 30-lap run's results.json takes ~1 MB)."""
 MAX_NPZ_BYTES = 1 << 32
 """Largest total of an ``.npz`` file's arrays (4 GiB; a 30-lap trace takes ~150 MB)."""
 _KINDS = "biufU"
@@ -48,8 +48,12 @@ def one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
-def read_bounded(path: Path, limit: int = MAX_TEXT_BYTES) -> bytes:
-    """The bytes of ``path``; :class:`Unreadable` past ``limit``, ``OSError`` from the system."""
+def read_bounded(path: Path, limit: int | None = None) -> bytes:
+    """The bytes of ``path``; :class:`Unreadable` past ``limit`` (:data:`MAX_TEXT_BYTES`).
+
+    ``OSError`` when the system cannot read it.
+    """
+    limit = MAX_TEXT_BYTES if limit is None else limit
     with open(path, "rb") as fh:
         data = fh.read(limit + 1)
     if len(data) > limit:
@@ -96,7 +100,7 @@ def read_csv(path: Path) -> Iterator[list[str]]:
             raise Unreadable(f"not valid CSV: {one_line(exc)}") from None
 
 
-def read_npz(path: Path, limit: int = MAX_NPZ_BYTES) -> dict[str, np.ndarray]:
+def read_npz(path: Path, limit: int | None = None) -> dict[str, np.ndarray]:
     """Every array of the ``.npz`` file ``path``, checked before it is allocated.
 
     Raises
@@ -109,7 +113,7 @@ def read_npz(path: Path, limit: int = MAX_NPZ_BYTES) -> dict[str, np.ndarray]:
     """
     with open(path, "rb") as fh:
         try:
-            return _members(fh, limit)
+            return _members(fh, MAX_NPZ_BYTES if limit is None else limit)
         except Unreadable:
             raise
         except ZIP_ERRORS as exc:

@@ -1,0 +1,202 @@
+"""A fuzzer of every file qpbench reads: damaged input is one line and exit code 2.
+
+Valid files (the small run in ``tests/data/small-run``, a trace of a few MPC steps, the
+bundled ``loop`` track and a sweep file) are mutated by :mod:`mutations` and fed to every
+subcommand that reads them, in process. Whatever the mutation, the command exits with 2
+and exactly one line ``qpbench: error: ...`` on stderr, or succeeds when the mutation
+happened to keep the file valid (``compare`` may also find a regression, exit 1); no
+exception escapes, and a failing command emits no warning (the command line would print it
+as more lines). ``sweep`` and ``run --track`` stop where they would start flying.
+
+Examples per test: 25, the same ones every run, with each figure plotted but neither laid
+out nor rendered (that takes a second a report; the readers and the plotting calls are
+what the fuzzer is for). ``QPBENCH_FUZZ_EXAMPLES=2000`` runs a longer soak with fresh
+random examples each time, and renders every figure.
+"""
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from mutations import (
+    dump_json,
+    dump_toml,
+    mutate_bytes,
+    mutate_csv,
+    mutate_doc,
+    mutate_npz,
+)
+from support import LOOP, record_small_trace, stderr_extras
+
+from qpbench.cli import runner
+from qpbench.cli.main import main
+from qpbench.report import figures
+from qpbench.run import sweep
+
+DATA = Path(__file__).parent / "data" / "small-run"
+SOAK = "QPBENCH_FUZZ_EXAMPLES" in os.environ
+FUZZ = settings(max_examples=int(os.environ.get("QPBENCH_FUZZ_EXAMPLES", "25")),
+                deadline=None, database=None, derandomize=not SOAK, print_blob=True,
+                suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                       HealthCheck.too_slow, HealthCheck.data_too_large])
+SWEEP = b"""[sweep]
+controllers = ["mpc", "lmpc"]
+[grid]
+solvers = ["osqp"]
+modes = ["hot"]
+profiles = ["default"]
+constraints = ["safe"]
+horizon = [10, 20]
+safe_set_points = [60]
+tracks = ["loop"]
+laps = [2]
+"""
+
+
+class Planned(Exception):
+    """Raised where a command would start flying cases: it got that far without an error."""
+
+
+@pytest.fixture(scope="module")
+def trace_bytes(tmp_path_factory):
+    """A trace of three MPC steps on the loop track (N = 5), as bytes."""
+    return record_small_trace(tmp_path_factory.mktemp("trace") / "mpc.npz").read_bytes()
+
+
+@pytest.fixture(autouse=True)
+def quick_figures(monkeypatch):
+    """Outside a soak, figures are plotted and not rendered (the report's own tests do)."""
+    if not SOAK:
+        monkeypatch.setattr(figures, "_save", lambda fig, path: path)
+
+
+@pytest.fixture
+def no_flying(monkeypatch):
+    """``run`` and ``sweep`` stop with :class:`Planned` where they would fly cases."""
+    def planned(*args, **kwargs):
+        raise Planned
+
+    monkeypatch.setattr(runner, "World", planned)
+    monkeypatch.setattr(sweep, "execute", planned)
+
+
+def run(capsys, argv, allowed=(0, 2)):
+    """Run ``qpbench ARGV``; check the exit code, and one error line when it is 2."""
+    capsys.readouterr()
+    with stderr_extras() as extras:
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse
+            code = exc.code
+        except Planned:
+            code = 0
+    err = capsys.readouterr().err.splitlines()
+    assert code in allowed, (code, err)
+    if code == 2:
+        assert len(err) == 1 and err[0].startswith("qpbench: error: "), err
+        assert "Traceback" not in err[0] and not extras, (err, extras)
+    return code
+
+
+def run_dir(replaced):
+    """A copy of the small run with the files in ``replaced`` (name: bytes) swapped in."""
+    out = Path(tempfile.mkdtemp(prefix="qpbench-fuzz-"))
+    shutil.copytree(DATA, out / "run")
+    for name, raw in replaced.items():
+        (out / "run" / name).write_bytes(raw)
+    return out
+
+
+def check_report(capsys, name, raw, compare=False):
+    """``report`` (and ``compare`` both ways) on the small run with ``name`` replaced."""
+    out = run_dir({name: raw})
+    try:
+        run(capsys, ["report", str(out / "run")])
+        if compare:
+            run(capsys, ["compare", str(out / "run"), str(DATA), "--no-timing"], (0, 1, 2))
+            run(capsys, ["compare", str(DATA), str(out / "run" / name)], (0, 1, 2))
+    finally:
+        shutil.rmtree(out)
+
+
+def json_bytes(data, raw, nan):
+    """A JSON file's bytes, mutated as a document or as bytes."""
+    if data.draw(st.booleans()):
+        import json
+
+        return dump_json(mutate_doc(data, json.loads(raw), nan=nan))
+    return mutate_bytes(data, raw)
+
+
+@FUZZ
+@given(data=st.data())
+def test_results_json(capsys, data):
+    raw = (DATA / "results.json").read_bytes()
+    check_report(capsys, "results.json", json_bytes(data, raw, nan=True), compare=True)
+
+
+@FUZZ
+@given(data=st.data())
+def test_replay_json(capsys, data):
+    raw = (DATA / "replay.json").read_bytes()
+    check_report(capsys, "replay.json", json_bytes(data, raw, nan=True))
+
+
+@FUZZ
+@given(data=st.data())
+def test_solves_csv(capsys, data):
+    raw = (DATA / "solves.csv").read_bytes()
+    mutated = mutate_csv(data, raw) if data.draw(st.booleans()) else mutate_bytes(data, raw)
+    check_report(capsys, "solves.csv", mutated)
+
+
+@FUZZ
+@given(data=st.data())
+def test_laps_npz(capsys, data):
+    check_report(capsys, "laps.npz", mutate_npz(data, (DATA / "laps.npz").read_bytes()))
+
+
+@FUZZ
+@given(data=st.data())
+def test_trace(capsys, trace_bytes, data):
+    with tempfile.TemporaryDirectory(prefix="qpbench-fuzz-") as tmp:
+        path = Path(tmp) / "trace.npz"
+        path.write_bytes(mutate_npz(data, trace_bytes, meta_key="meta"))
+        step = data.draw(st.sampled_from(["0", "2", "-1", "3"]))
+        run(capsys, ["export", str(path), "--step", step, "--out", str(Path(tmp) / "qp.npz")])
+        run(capsys, ["replay", str(path), "--solvers", "osqp", "--modes", "cold",
+                     "--repeats", "1", "--out", str(Path(tmp) / "replay")])
+
+
+def toml_bytes(data, raw):
+    """A TOML file's bytes, mutated as a document or as bytes."""
+    import tomllib
+
+    if data.draw(st.booleans()):
+        return dump_toml(mutate_doc(data, tomllib.loads(raw.decode()), nulls=False))
+    return mutate_bytes(data, raw)
+
+
+@FUZZ
+@given(data=st.data())
+def test_track_file(capsys, no_flying, data):
+    raw = LOOP.encode()
+    with tempfile.TemporaryDirectory(prefix="qpbench-fuzz-") as tmp:
+        path = Path(tmp) / "track.toml"
+        path.write_bytes(toml_bytes(data, raw))
+        run(capsys, ["track", str(path), "--out", str(Path(tmp) / "track.png")])
+        run(capsys, ["run", "--track", str(path), "--controllers", "lqr",
+                     "--out", str(Path(tmp) / "run")])
+
+
+@FUZZ
+@given(data=st.data())
+def test_sweep_file(capsys, no_flying, data):
+    with tempfile.TemporaryDirectory(prefix="qpbench-fuzz-") as tmp:
+        path = Path(tmp) / "sweep.toml"
+        path.write_bytes(toml_bytes(data, SWEEP))
+        run(capsys, ["sweep", str(path), "--out", str(Path(tmp) / "out")])
