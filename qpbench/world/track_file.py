@@ -17,6 +17,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from qpbench.errors import TrackError
 from qpbench.world.geometry import closure_gap
 from qpbench.world.track import Segment, Track
@@ -186,7 +188,8 @@ def _positive_length(raw: dict[str, Any], where: str) -> float:
 
 
 def _check_closure(track: Track, where: str) -> None:
-    gap_m, gap_deg = closure_gap(track)
+    with np.errstate(all="ignore"):  # a gap that overflows is NaN or inf: it fails below
+        gap_m, gap_deg = closure_gap(track)
     if not (gap_m <= CLOSURE_TOL_M and gap_deg <= CLOSURE_TOL_DEG):  # NaN fails too
         raise TrackError(
             f"{where}: does not close on itself: the end is {gap_m:.4g} m from the start "
