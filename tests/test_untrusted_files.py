@@ -173,7 +173,7 @@ def test_resume_refuses_damaged_tables_before_flying(run_dir, capsys):
     one_error(capsys, ["--resume", str(run_dir)], "row 19 of solves.csv has 5 fields")
     shutil.copy(DATA / "solves.csv", run_dir / "solves.csv")
     cut(run_dir / "laps.npz", 100)
-    one_error(capsys, ["--resume", str(run_dir)], "its tables are unreadable")
+    one_error(capsys, ["--resume", str(run_dir)], "laps.npz is unreadable")
 
 
 # ---- npz archives: checked before they are allocated ---------------------------------------

@@ -36,7 +36,7 @@ from qpbench import __version__
 from qpbench.errors import TraceError
 from qpbench.measure.trace_check import KEYS, check_trace
 from qpbench.results.files import atomic_write
-from qpbench.results.readers import Unreadable, one_line, read_npz
+from qpbench.results.readers import Unreadable, one_line, read_npz, why
 from qpbench.results.schema import SchemaError
 
 FORMAT = "qpbench-trace"
@@ -167,7 +167,7 @@ def load_trace(path: Path) -> Trace:
     except FileNotFoundError:
         raise TraceError(f"no such trace file: '{path}'") from None
     except (OSError, Unreadable) as exc:
-        raise TraceError(f"'{path}' is not a readable trace file ({_why(exc)})") from exc
+        raise TraceError(f"'{path}' is not a readable trace file ({why(exc)})") from exc
     meta = _meta(arrays.pop("meta", None), path)
     missing = [key for key in KEYS if key not in arrays]
     if missing:
@@ -183,9 +183,6 @@ def load_trace(path: Path) -> Trace:
     _check_split(trace, path)
     return trace
 
-
-def _why(exc: BaseException) -> str:
-    return exc.strerror or one_line(exc) if isinstance(exc, OSError) else one_line(exc)
 
 
 def _meta(stored: np.ndarray | None, path: Path) -> dict[str, Any]:
@@ -261,7 +258,7 @@ def load_qp(path: Path) -> Any:
     try:
         a = read_npz(path)
     except (OSError, Unreadable) as exc:
-        raise TraceError(f"'{path}' is not an exported QP ({_why(exc)})") from exc
+        raise TraceError(f"'{path}' is not an exported QP ({why(exc)})") from exc
     missing = [k for k in (*_QP_VECTORS, *(f"{m}_{p}" for m in "PGA" for p in _CSC)) if k not in a]
     if missing:
         raise TraceError(f"'{path}' is not an exported QP (it lacks {', '.join(missing)})")

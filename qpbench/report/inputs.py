@@ -16,7 +16,7 @@ import numpy as np
 
 from qpbench.errors import ResultsError
 from qpbench.measure.replay_summary import REPLAY_FORMAT, REPLAY_VERSION
-from qpbench.results.readers import Unreadable, one_line, read_csv, read_json, read_npz
+from qpbench.results.readers import Unreadable, read_csv, read_json, read_npz, why
 from qpbench.results.schema import Anything, ListOf, MapOf, Num, Obj, SchemaError, Str, check
 
 LAP_KEYS = ("position", "s", "e_l", "e_n", "speed")
@@ -42,16 +42,13 @@ REPLAY = Obj({
 """What the report needs of ``replay.json`` (entries whose status is ``ok``: ENTRY_OK too)."""
 
 
-def _why(exc: BaseException) -> str:
-    return exc.strerror or one_line(exc) if isinstance(exc, OSError) else one_line(exc)
-
 
 def read_traces(path: Path) -> dict[str, np.ndarray]:
     """Every array of ``laps.npz``; a lap's are checked when it is drawn (:func:`lap_traces`)."""
     try:
         return read_npz(path)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot read the lap traces '{path}': {_why(exc)}") from exc
+        raise ResultsError(f"cannot read the lap traces '{path}': {why(exc)}") from exc
 
 
 def lap_traces(traces: dict[str, np.ndarray], case: str, lap: int,
@@ -110,7 +107,7 @@ def _solve_rows(path: Path) -> Iterator[tuple[str, float, float, float]]:
             case, *numbers = (row[i] for i in where)
             yield case, *_floats(numbers, path, number)  # type: ignore[misc]
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot read '{path}': {_why(exc)}") from exc
+        raise ResultsError(f"cannot read '{path}': {why(exc)}") from exc
 
 
 def _floats(texts: list[str], path: Path, number: int) -> list[float]:
@@ -128,7 +125,7 @@ def read_replay(path: Path) -> dict[str, Any] | None:
     try:
         doc = read_json(path, allow_nan=True)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot read '{path}': {_why(exc)}") from exc
+        raise ResultsError(f"cannot read '{path}': {why(exc)}") from exc
     if not isinstance(doc, dict) or doc.get("format") != REPLAY_FORMAT \
             or doc.get("version") != REPLAY_VERSION:
         raise ResultsError(f"'{path}' is not a qpbench replay file of version {REPLAY_VERSION}")

@@ -26,7 +26,7 @@ import numpy as np
 
 from qpbench import __version__
 from qpbench.errors import ResultsError
-from qpbench.results.readers import Unreadable, one_line, read_csv, read_json, read_npz
+from qpbench.results.readers import Unreadable, one_line, read_csv, read_json, read_npz, why
 from qpbench.results.schema import RESULTS, SchemaError, check
 
 FORMAT = "qpbench-results"
@@ -146,12 +146,8 @@ class ResultsWriter:
         """A writer that goes on with the run in ``out``, keeping every finished case."""
         doc = load_results(out)
         writer = cls(out, doc["meta"], columns)
-        try:
-            rows = list(read_csv(out / "solves.csv"))
-            traces = read_npz(out / "laps.npz")
-        except (OSError, Unreadable) as exc:
-            raise ResultsError(f"cannot resume '{out}': its tables are unreadable "
-                               f"({_why(exc)})") from exc
+        rows = _table(lambda path: list(read_csv(path)), out / "solves.csv", out)
+        traces = _table(read_npz, out / "laps.npz", out)
         if not rows or tuple(rows[0]) != writer.columns:
             raise ResultsError(f"cannot resume '{out}': solves.csv has other columns")
         short = next((i for i, row in enumerate(rows) if len(row) != len(columns)), None)
@@ -193,18 +189,20 @@ class ResultsWriter:
         atomic_write(self.results_path, text.encode())
 
 
+def _table(read: Any, path: Path, out: Path) -> Any:
+    """``read(path)``, or why the run in ``out`` cannot be resumed."""
+    try:
+        return read(path)
+    except (OSError, Unreadable) as exc:
+        raise ResultsError(f"cannot resume '{out}': {path.name} is unreadable ({why(exc)})") \
+            from exc
+
+
 def json_default(value: Any) -> Any:
     """NumPy scalars as plain numbers for :func:`json.dumps`."""
     if isinstance(value, np.generic):
         return value.item()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def _why(exc: BaseException) -> str:
-    """Why a file could not be read, in a few words."""
-    if isinstance(exc, OSError):
-        return f"{exc.strerror or one_line(exc)}" + (f": '{exc.filename}'" if exc.filename else "")
-    return one_line(exc)
 
 
 def load_results(path: Path) -> dict[str, Any]:

@@ -48,6 +48,13 @@ def one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
+def why(exc: BaseException) -> str:
+    """Why a file could not be read, in a few words on one line."""
+    if isinstance(exc, OSError):
+        return exc.strerror or one_line(exc)
+    return one_line(exc)
+
+
 def read_bounded(path: Path, limit: int | None = None) -> bytes:
     """The bytes of ``path``; :class:`Unreadable` past ``limit`` (:data:`MAX_TEXT_BYTES`).
 
