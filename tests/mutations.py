@@ -223,7 +223,8 @@ def _array_mutation(data, array):
         dtype = data.draw(st.sampled_from(["int64", "bool", "U3", "complex128", "float32",
                                            "uint8", "int8"]))
         try:
-            return array.astype(dtype)
+            with np.errstate(invalid="ignore"):  # NaN to an integer: whatever numpy makes
+                return array.astype(dtype)
         except (ValueError, TypeError):  # text that is not a number
             return np.zeros(array.shape, dtype=dtype)
     if kind == "shape":

@@ -6,7 +6,8 @@ subcommand that reads them, in process. Whatever the mutation, the command exits
 and exactly one line ``qpbench: error: ...`` on stderr, or succeeds when the mutation
 happened to keep the file valid (``compare`` may also find a regression, exit 1); no
 exception escapes, and a failing command emits no warning (the command line would print it
-as more lines). ``sweep`` and ``run --track`` stop where they would start flying.
+as more lines). ``sweep``, ``run --track`` and ``run --resume`` stop where they would
+start flying.
 
 Examples per test: 25, the same ones every run, with each figure plotted but neither laid
 out nor rendered (that takes a second a report; the readers and the plotting calls are
@@ -74,14 +75,23 @@ def quick_figures(monkeypatch):
         monkeypatch.setattr(figures, "_save", lambda fig, path: path)
 
 
+def planned(*args, **kwargs):
+    raise Planned
+
+
 @pytest.fixture
 def no_flying(monkeypatch):
     """``run`` and ``sweep`` stop with :class:`Planned` where they would fly cases."""
-    def planned(*args, **kwargs):
-        raise Planned
-
     monkeypatch.setattr(runner, "World", planned)
     monkeypatch.setattr(sweep, "execute", planned)
+
+
+@pytest.fixture
+def resume_stops(monkeypatch):
+    """``run --resume`` reads the run's files, then stops where it would fly the rest."""
+    monkeypatch.setattr(runner, "World", lambda *args: None)
+    monkeypatch.setattr(runner, "_fly", planned)
+    monkeypatch.setattr(sweep, "execute", planned)  # a stored command may name a sweep
 
 
 def run(capsys, argv, allowed=(0, 2)):
@@ -112,13 +122,16 @@ def run_dir(replaced):
 
 
 def check_report(capsys, name, raw, compare=False):
-    """``report`` (and ``compare`` both ways) on the small run with ``name`` replaced."""
+    """``report``, ``--resume`` (and ``compare`` three ways) on the small run with ``name``
+    replaced."""
     out = run_dir({name: raw})
     try:
         run(capsys, ["report", str(out / "run")])
+        run(capsys, ["--resume", str(out / "run")])
         if compare:
             run(capsys, ["compare", str(out / "run"), str(DATA), "--no-timing"], (0, 1, 2))
             run(capsys, ["compare", str(DATA), str(out / "run" / name)], (0, 1, 2))
+            run(capsys, ["compare", str(DATA), str(out / "run"), "--format", "github"])
     finally:
         shutil.rmtree(out)
 
@@ -134,21 +147,21 @@ def json_bytes(data, raw, nan):
 
 @FUZZ
 @given(data=st.data())
-def test_results_json(capsys, data):
+def test_results_json(capsys, resume_stops, data):
     raw = (DATA / "results.json").read_bytes()
     check_report(capsys, "results.json", json_bytes(data, raw, nan=True), compare=True)
 
 
 @FUZZ
 @given(data=st.data())
-def test_replay_json(capsys, data):
+def test_replay_json(capsys, resume_stops, data):
     raw = (DATA / "replay.json").read_bytes()
     check_report(capsys, "replay.json", json_bytes(data, raw, nan=True))
 
 
 @FUZZ
 @given(data=st.data())
-def test_solves_csv(capsys, data):
+def test_solves_csv(capsys, resume_stops, data):
     raw = (DATA / "solves.csv").read_bytes()
     mutated = mutate_csv(data, raw) if data.draw(st.booleans()) else mutate_bytes(data, raw)
     check_report(capsys, "solves.csv", mutated)
@@ -156,7 +169,7 @@ def test_solves_csv(capsys, data):
 
 @FUZZ
 @given(data=st.data())
-def test_laps_npz(capsys, data):
+def test_laps_npz(capsys, resume_stops, data):
     check_report(capsys, "laps.npz", mutate_npz(data, (DATA / "laps.npz").read_bytes()))
 
 
