@@ -163,6 +163,12 @@ def test_rows_of_cases_not_in_the_results_are_passed_over(run_dir, capsys):
     assert "gone/case" not in (run_dir / "report.md").read_text()
 
 
+def test_a_solver_case_without_constraints_still_reports(run_dir, capsys):
+    edit_results(run_dir, lambda d: d["cases"][1].update(constraints=None))
+    assert main(["report", str(run_dir)]) == 0
+    assert "### MPC, `None` constraints" in (run_dir / "report.md").read_text()
+
+
 def test_a_run_without_a_track_or_cases_is_one_line(run_dir, capsys):
     edit_results(run_dir, lambda d: (d["meta"].pop("track"), d.update(cases=[])))
     one_error(capsys, ["report", str(run_dir)], "names no track")

@@ -52,7 +52,8 @@ def recommend(cases: list[dict[str, Any]], accuracy: dict[str, float],
     for c in cases:
         if c["controller"] != "lqr" and c["solves"]["count"]:
             groups.setdefault((c["controller"], c["constraints"]), []).append(c)
-    for (controller, form), group in sorted(groups.items(), reverse=True):
+    by_name = sorted(groups.items(), key=lambda item: tuple(map(str, item[0])), reverse=True)
+    for (controller, form), group in by_name:  # a form is None in a damaged file
         lines += _group(controller, form, group, accuracy)
     machine = meta["machine"]
     lines += [f"Caveats: one run on {machine['cpu']} ({machine['cores']} cores, shared and "
