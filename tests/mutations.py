@@ -80,11 +80,18 @@ def _places(doc, path=()):
         yield from _places(value, (*path, key))
 
 
-def mutate_doc(data, doc, nulls=True, nan=True):
-    """A copy of ``doc`` with one place removed, replaced, emptied or given an extra key."""
+def mutate_doc(data, doc, nulls=True, nan=True, focus=()):
+    """A copy of ``doc`` with one place removed, replaced, emptied or given an extra key.
+
+    Half the time the place is one whose key is in ``focus`` (the keys its readers read),
+    when there is one: a document's other places are many, and matter less.
+    """
     doc = json.loads(json.dumps(doc))
-    places = list(_places(doc))
-    path = data.draw(st.sampled_from(places[1:] if len(places) > 1 else places))
+    places = list(_places(doc))[1:] or [()]
+    focused = [p for p in places if p and p[-1] in focus]
+    if focused and data.draw(st.booleans()):
+        places = focused
+    path = data.draw(st.sampled_from(places))
     kind = data.draw(st.sampled_from(["remove", "replace", "same kind", "extra", "empty"]))
     if not path:
         return data.draw(values(nulls, nan))
@@ -247,7 +254,7 @@ def _array_mutation(data, array):
     return array.ravel()[:0]
 
 
-def mutate_npz(data, raw, meta_key=None):
+def mutate_npz(data, raw, meta_key=None, focus=()):
     """An ``.npz``: an array removed, added, changed or forged, its metadata (``meta_key``,
     JSON in a text array) mutated, or its bytes damaged."""
     arrays = read_npz(raw)
@@ -263,7 +270,7 @@ def mutate_npz(data, raw, meta_key=None):
         shape = data.draw(st.sampled_from([(10**12,), (2**40, 2**40), (10**6, 3), (0,)]))
         return write_npz(arrays, {key: shape})
     elif kind == "meta" and meta_key in arrays:
-        meta = mutate_doc(data, json.loads(str(arrays[meta_key])))
+        meta = mutate_doc(data, json.loads(str(arrays[meta_key])), focus=focus)
         arrays[meta_key] = np.array(dump_json(meta).decode("utf-8", "replace"))
     else:
         arrays[key] = _array_mutation(data, arrays[key])

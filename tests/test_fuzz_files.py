@@ -15,8 +15,10 @@ what the fuzzer is for). ``QPBENCH_FUZZ_EXAMPLES=2000`` runs a longer soak with 
 random examples each time, and renders every figure.
 """
 
+import json
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -35,8 +37,16 @@ from support import LOOP, record_small_trace, stderr_extras
 
 from qpbench.cli import runner
 from qpbench.cli.main import main
+from qpbench.measure.trace_check import META as TRACE_META
 from qpbench.report import figures
+from qpbench.report.inputs import ENTRY_OK, REPLAY
+from qpbench.results.schema import RESULTS, Obj
 from qpbench.run import sweep
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 DATA = Path(__file__).parent / "data" / "small-run"
 SOAK = "QPBENCH_FUZZ_EXAMPLES" in os.environ
@@ -136,12 +146,30 @@ def check_report(capsys, name, raw, compare=False):
         shutil.rmtree(out)
 
 
-def json_bytes(data, raw, nan):
+def spec_keys(*specs):
+    """Every key an object spec (or one inside it) names: the keys readers read."""
+    keys, todo = set(), list(specs)
+    while todo:
+        spec = todo.pop()
+        if isinstance(spec, Obj):
+            keys |= set(spec.required) | set(spec.optional)
+            todo += [*spec.required.values(), *spec.optional.values()]
+        todo += [getattr(spec, name) for name in ("item", "value") if hasattr(spec, name)]
+        todo += list(getattr(spec, "items", ()))
+    return keys
+
+
+RESULTS_KEYS = spec_keys(RESULTS)
+REPLAY_KEYS = spec_keys(REPLAY, ENTRY_OK)
+TRACE_KEYS = spec_keys(TRACE_META) | {"format", "version"}
+TRACK_KEYS = {"name", "width", "height", "segments", "length", "radius", "angle", "vertical"}
+SWEEP_KEYS = {*sweep.GRID_KEYS, "sweep", "grid", "controllers"}
+
+
+def json_bytes(data, raw, focus):
     """A JSON file's bytes, mutated as a document or as bytes."""
     if data.draw(st.booleans()):
-        import json
-
-        return dump_json(mutate_doc(data, json.loads(raw), nan=nan))
+        return dump_json(mutate_doc(data, json.loads(raw), focus=focus))
     return mutate_bytes(data, raw)
 
 
@@ -149,14 +177,14 @@ def json_bytes(data, raw, nan):
 @given(data=st.data())
 def test_results_json(capsys, resume_stops, data):
     raw = (DATA / "results.json").read_bytes()
-    check_report(capsys, "results.json", json_bytes(data, raw, nan=True), compare=True)
+    check_report(capsys, "results.json", json_bytes(data, raw, RESULTS_KEYS), compare=True)
 
 
 @FUZZ
 @given(data=st.data())
 def test_replay_json(capsys, resume_stops, data):
     raw = (DATA / "replay.json").read_bytes()
-    check_report(capsys, "replay.json", json_bytes(data, raw, nan=True))
+    check_report(capsys, "replay.json", json_bytes(data, raw, REPLAY_KEYS))
 
 
 @FUZZ
@@ -178,19 +206,18 @@ def test_laps_npz(capsys, resume_stops, data):
 def test_trace(capsys, trace_bytes, data):
     with tempfile.TemporaryDirectory(prefix="qpbench-fuzz-") as tmp:
         path = Path(tmp) / "trace.npz"
-        path.write_bytes(mutate_npz(data, trace_bytes, meta_key="meta"))
+        path.write_bytes(mutate_npz(data, trace_bytes, meta_key="meta", focus=TRACE_KEYS))
         step = data.draw(st.sampled_from(["0", "2", "-1", "3"]))
         run(capsys, ["export", str(path), "--step", step, "--out", str(Path(tmp) / "qp.npz")])
         run(capsys, ["replay", str(path), "--solvers", "osqp", "--modes", "cold",
                      "--repeats", "1", "--out", str(Path(tmp) / "replay")])
 
 
-def toml_bytes(data, raw):
+def toml_bytes(data, raw, focus):
     """A TOML file's bytes, mutated as a document or as bytes."""
-    import tomllib
-
     if data.draw(st.booleans()):
-        return dump_toml(mutate_doc(data, tomllib.loads(raw.decode()), nulls=False))
+        doc = tomllib.loads(raw.decode())
+        return dump_toml(mutate_doc(data, doc, nulls=False, focus=focus))
     return mutate_bytes(data, raw)
 
 
@@ -200,7 +227,7 @@ def test_track_file(capsys, no_flying, data):
     raw = LOOP.encode()
     with tempfile.TemporaryDirectory(prefix="qpbench-fuzz-") as tmp:
         path = Path(tmp) / "track.toml"
-        path.write_bytes(toml_bytes(data, raw))
+        path.write_bytes(toml_bytes(data, raw, TRACK_KEYS))
         run(capsys, ["track", str(path), "--out", str(Path(tmp) / "track.png")])
         run(capsys, ["run", "--track", str(path), "--controllers", "lqr",
                      "--out", str(Path(tmp) / "run")])
@@ -211,5 +238,5 @@ def test_track_file(capsys, no_flying, data):
 def test_sweep_file(capsys, no_flying, data):
     with tempfile.TemporaryDirectory(prefix="qpbench-fuzz-") as tmp:
         path = Path(tmp) / "sweep.toml"
-        path.write_bytes(toml_bytes(data, SWEEP))
+        path.write_bytes(toml_bytes(data, SWEEP, SWEEP_KEYS))
         run(capsys, ["sweep", str(path), "--out", str(Path(tmp) / "out")])
