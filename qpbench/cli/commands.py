@@ -52,12 +52,15 @@ def report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _output_file(path: Path, option: str = "--out") -> None:
-    """Refuse an output file whose directory does not exist, before any work."""
+def _output_file(path: Path) -> None:
+    """Refuse an ``--out`` file that is a directory, or whose directory does not exist.
+
+    Checked before any work, so that a command fails in one line before it has done any.
+    """
     if path.is_dir():
-        raise UsageError(f"{option} '{path}' is a directory; name a file")
+        raise UsageError(f"--out '{path}' is a directory; name a file")
     if not path.parent.is_dir():
-        raise UsageError(f"{option} '{path}': no directory '{path.parent}'")
+        raise UsageError(f"--out '{path}': no directory '{path.parent}'")
 
 
 def export(args: argparse.Namespace) -> int:
