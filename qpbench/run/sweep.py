@@ -1,25 +1,10 @@
 """Sweeps: grids of parameters, run on a local process pool or a Dask cluster.
 
-A sweep file (TOML) names the grid:
-
-.. code-block:: toml
-
-    [sweep]
-    controllers = ["mpc"]          # any of lqr, mpc, lmpc
-    [grid]
-    solvers = ["osqp", "piqp"]
-    modes = ["hot"]
-    profiles = ["default"]
-    constraints = ["safe"]
-    horizon = [10, 20, 30]         # N
-    safe_set_points = [60]         # K_SS
-    tracks = ["paper"]             # bundled names or TOML files
-    laps = [3]                     # LMPC laps
-
-Every combination is one point: one case flown in its own world (track, N, K_SS). Points
-run on ``--jobs`` local worker processes (default) or on a Dask distributed cluster
-(``--scheduler tcp://HOST:PORT``); results land in the usual results files, each case with
-its ``params``, and the run's metadata says how many points ran side by side, since
+A sweep file (:mod:`qpbench.run.sweep_file`) names a grid of parameters. Every
+combination is one point: one case flown in its own world (track, N, K_SS). Points run on
+``--jobs`` local worker processes (default) or on a Dask distributed cluster
+(``--scheduler tcp://HOST:PORT``); results land in the usual results files, each case
+with its ``params``, and the run's metadata says how many points ran side by side, since
 timings measured under parallel load are not those of a quiet machine. On the local pool
 each point runs in its own child process under ``--case-timeout``, so a crashing solver
 ends only its point; on Dask a worker that dies is Dask's to report, and its point ends
@@ -33,128 +18,27 @@ refused, and the sweep stops with the points that finished kept.
 
 from __future__ import annotations
 
-import itertools
 import sys
 from collections.abc import Callable
 from concurrent.futures import as_completed
-from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from qpbench.control.scenario import CONSTRAINTS, World
+from qpbench.control.scenario import World
 from qpbench.errors import ConfigError, QPBenchError
-from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case, RunOptions
+from qpbench.run.cases import DEFAULTS, RunOptions
 from qpbench.run.flight import run_case
 from qpbench.run.isolation import run_isolated, worker_pool
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun, solve_summary
+from qpbench.run.sweep_file import Point, load_sweep
 from qpbench.run.wire import WorkerFailure, decode_run, encode_failure, encode_run
-from qpbench.solvers import MODES, PROFILES, resolve
 from qpbench.world.track_file import load_track
 
 if sys.version_info >= (3, 11):
-    import tomllib
+    pass
 else:  # pragma: no cover
-    import tomli as tomllib
-
-GRID_KEYS = {"solvers": str, "modes": str, "profiles": str, "constraints": str,
-             "horizon": int, "safe_set_points": int, "tracks": str, "laps": int}
-GRID_DEFAULTS = {"modes": list(DEFAULTS.modes), "profiles": list(DEFAULTS.profiles),
-                 "constraints": list(DEFAULTS.constraints), "horizon": [DEFAULTS.horizon],
-                 "safe_set_points": [DEFAULTS.safe_set_points], "tracks": [DEFAULTS.track],
-                 "laps": [DEFAULTS.laps]}
-SWEPT_NUMBERS = ("horizon", "safe_set_points", "laps")
-
-
-@dataclass(frozen=True)
-class Point:
-    """One point of a sweep: a case and the world it flies in."""
-
-    case: Case
-    track: str
-    horizon: int
-    safe_set_points: int
-    laps: int
-
-    @property
-    def params(self) -> dict[str, Any]:
-        """The swept parameters of this point."""
-        return {"track": self.track, "horizon": self.horizon,
-                "safe_set_points": self.safe_set_points, "laps": self.laps}
-
-    @property
-    def id(self) -> str:
-        """The case id with its parameters."""
-        return (f"{self.case.id}/N={self.horizon}/K={self.safe_set_points}/"
-                f"laps={self.laps}/{self.track}")
-
-
-def load_sweep(path: Path) -> list[Point]:
-    """Read and check a sweep file; every combination of its grid, in order."""
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"no such sweep file: '{path}'") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read sweep file '{path}': {exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"sweep '{path}': not valid TOML: {exc}") from exc
-    unknown = set(data) - {"sweep", "grid"}
-    if unknown or "grid" not in data:
-        raise ConfigError(f"sweep '{path}': needs a [grid] table and at most a [sweep] table"
-                          + (f", not {sorted(unknown)}" if unknown else ""))
-    grid = _grid(data["grid"], f"sweep '{path}'")
-    controllers = data.get("sweep", {}).get("controllers", ["mpc"])
-    if not isinstance(controllers, list) or not controllers or \
-            any(c not in CONTROLLERS for c in controllers):
-        raise ConfigError(f"sweep '{path}': controllers must be a list of {CONTROLLERS}")
-    return _points(controllers, grid)
-
-
-def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{where}: [grid] must be a table")
-    unknown = set(raw) - set(GRID_KEYS)
-    if unknown:
-        raise ConfigError(f"{where}: unknown grid key(s) {sorted(unknown)} "
-                          f"(known: {', '.join(GRID_KEYS)})")
-    if "solvers" not in raw:
-        raise ConfigError(f"{where}: the grid needs 'solvers'")
-    grid = {**GRID_DEFAULTS, **raw}
-    for key, kind in GRID_KEYS.items():
-        values = grid[key]
-        if not isinstance(values, list) or not values or \
-                any(type(v) is not kind for v in values):
-            raise ConfigError(f"{where}: grid '{key}' must be a non-empty list of "
-                              f"{kind.__name__}s, got {values!r}")
-        if kind is int and any(v < 1 for v in values):
-            raise ConfigError(f"{where}: grid '{key}' values must be at least 1, got {values}")
-    for key, allowed in (("modes", MODES), ("profiles", PROFILES),
-                         ("constraints", CONSTRAINTS)):
-        bad = [v for v in grid[key] if v not in allowed]
-        if bad:
-            raise ConfigError(f"{where}: unknown {key[:-1]} {bad[0]!r} "
-                              f"(choose from {', '.join(allowed)})")
-    grid["solvers"] = [resolve(s) for s in grid["solvers"]]
-    for track in grid["tracks"]:
-        load_track(track)  # a bad track is an error now, not in a worker
-    return grid
-
-
-def _points(controllers: list[str], grid: dict[str, list[Any]]) -> list[Point]:
-    points = []
-    for controller, track, n, k, laps in itertools.product(
-            controllers, grid["tracks"], grid["horizon"], grid["safe_set_points"],
-            grid["laps"]):
-        if controller == "lqr":
-            points.append(Point(Case("lqr", None, None, None, track, None), track, n, k, 1))
-            continue
-        for form, solver, mode, profile in itertools.product(
-                grid["constraints"], grid["solvers"], grid["modes"], grid["profiles"]):
-            case = Case(controller, solver, mode, profile, track, form)
-            points.append(Point(case, track, n, k, laps if controller == "lmpc" else 1))
-    return list(dict.fromkeys(points))
-
+    pass
 
 @lru_cache(maxsize=8)
 def _world(track: str, horizon: int, safe_set_points: int) -> World:
