@@ -147,15 +147,21 @@ def test_resume_refuses_other_solver_or_qpbench_versions(lqr_run, capsys):
 ])
 def test_resume_refuses_a_stored_command_that_is_not_a_run(lqr_run, capsys, command):
     before = edit_meta(lqr_run, command=command)  # None: no command stored at all
-    assert "holds no resumable run" in one_line_exit_2(["--resume", str(lqr_run)], capsys)
+    assert refused_as_no_run(one_line_exit_2(["--resume", str(lqr_run)], capsys))
     assert (lqr_run / "results.json").read_bytes() == before
+
+
+def refused_as_no_run(err):
+    """The refusal of a stored command: not a run, or (a wrong type) a damaged results file."""
+    return "holds no resumable run" in err or (
+        "results.json' is damaged: results.meta" in err)
 
 
 def test_resume_refuses_results_without_metadata(lqr_run, capsys):
     doc = json.loads((lqr_run / "results.json").read_text())
     doc["meta"] = ["not", "a", "mapping"]
     (lqr_run / "results.json").write_text(json.dumps(doc))
-    assert "holds no resumable run" in one_line_exit_2(["--resume", str(lqr_run)], capsys)
+    assert refused_as_no_run(one_line_exit_2(["--resume", str(lqr_run)], capsys))
 
 
 # --- what an interruption left undone (class 3) ------------------------------------------

@@ -18,7 +18,6 @@ refused, and the sweep stops with the points that finished kept.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from concurrent.futures import as_completed
 from functools import lru_cache
@@ -35,10 +34,6 @@ from qpbench.run.sweep_file import Point, load_sweep
 from qpbench.run.wire import WorkerFailure, decode_run, encode_failure, encode_run
 from qpbench.world.track_file import load_track
 
-if sys.version_info >= (3, 11):
-    pass
-else:  # pragma: no cover
-    pass
 
 @lru_cache(maxsize=8)
 def _world(track: str, horizon: int, safe_set_points: int) -> World:
