@@ -116,7 +116,7 @@ def test_a_forged_trace_header_is_refused_before_allocation(trace, tmp_path, cap
 def test_the_valid_trace_exports_and_its_writers_are_checked_first(trace, tmp_path, capsys):
     assert main(["export", str(trace[0]), "--out", str(tmp_path / "qp.npz")]) == 0
     one_error(capsys, ["export", str(trace[0]), "--out", str(tmp_path / "no" / "qp.npz")],
-              "--out", "no directory")
+              "--out", "does not exist")
     one_error(capsys, ["export", str(trace[0]), "--out", str(tmp_path)], "is a directory")
 
 
@@ -155,11 +155,29 @@ def test_track_data_that_is_not_a_table_is_a_track_error(data):
         parse_track(data)
 
 
+def test_written_files_of_the_user_are_replaced_only_with_overwrite(trace, tmp_path, capsys,
+                                                                   monkeypatch):
+    mine = tmp_path / "mine.png"
+    mine.write_bytes(b"the user's")
+    one_error(capsys, ["track", "loop", "--out", str(mine)], "exists: --overwrite replaces it")
+    one_error(capsys, ["export", str(trace[0]), "--out", str(mine)], "exists: --overwrite")
+    monkeypatch.chdir(tmp_path)  # the default name, from the track's own name
+    (tmp_path / "loop.png").write_bytes(b"the user's too")
+    one_error(capsys, ["track", "loop"], "'loop.png' exists")
+    assert mine.read_bytes() == b"the user's"
+    assert (tmp_path / "loop.png").read_bytes() == b"the user's too"
+    assert main(["track", "loop", "--out", str(mine), "--overwrite"]) == 0
+    assert main(["track", "loop", "--overwrite"]) == 0
+    assert mine.read_bytes().startswith(b"\x89PNG")
+    assert (tmp_path / "loop.png").read_bytes().startswith(b"\x89PNG")
+
+
 def test_track_output_files_are_checked_before_drawing(tmp_path, capsys):
     one_error(capsys, ["track", "loop", "--out", str(tmp_path / "track.txt")],
               "a track is drawn as", "png", "pdf", "svg")
     one_error(capsys, ["track", "loop", "--out", str(tmp_path / "track")], "a track is drawn as")
-    one_error(capsys, ["track", "loop", "--out", str(tmp_path / "no" / "t.png")], "no directory")
+    one_error(capsys, ["track", "loop", "--out", str(tmp_path / "no" / "t.png")],
+              "does not exist")
     assert list(tmp_path.iterdir()) == []
     assert main(["track", "loop", "--out", str(tmp_path / "t.svg")]) == 0
     assert (tmp_path / "t.svg").read_text().lstrip().startswith("<?xml")

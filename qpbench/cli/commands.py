@@ -12,6 +12,7 @@ from qpbench.report import figures
 from qpbench.report.compare import compare, github_benchmark
 from qpbench.report.markdown import write_report
 from qpbench.results.files import load_results
+from qpbench.results.outdir import check_target
 from qpbench.solvers import available, backend_class, known
 from qpbench.world.track_file import load_track
 
@@ -52,20 +53,18 @@ def report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _output_file(path: Path) -> None:
-    """Refuse an ``--out`` file that is a directory, or whose directory does not exist.
+def _output_file(path: Path, overwrite: bool) -> None:
+    """Refuse an ``--out`` file that cannot be written, or that exists (unless ``overwrite``).
 
-    Checked before any work, so that a command fails in one line before it has done any.
+    Checked before any work, so that a command fails in one line before it has done any;
+    a file of the user's is never replaced unasked.
     """
-    if path.is_dir():
-        raise UsageError(f"--out '{path}' is a directory; name a file")
-    if not path.parent.is_dir():
-        raise UsageError(f"--out '{path}': no directory '{path.parent}'")
+    check_target(path, "--out", replace=overwrite)
 
 
 def export(args: argparse.Namespace) -> int:
     """``qpbench export TRACE --step K --out FILE``."""
-    _output_file(args.out)
+    _output_file(args.out, args.overwrite)
     export_qp(load_trace(args.trace), args.step, args.out)
     print(f"wrote QP {args.step} of {args.trace} to {args.out}")
     return 0
@@ -102,13 +101,12 @@ def compare_runs(args: argparse.Namespace) -> int:
 
 def draw_track(args: argparse.Namespace) -> int:
     """``qpbench track FILE``: validate, describe and draw a track."""
-    if args.out is not None:
-        _output_file(args.out)
-        if args.out.suffix[1:].lower() not in figures.image_formats():
-            raise UsageError(f"--out '{args.out}': a track is drawn as "
-                             f"{', '.join(figures.image_formats())}; name a file ending in one")
+    if args.out is not None and args.out.suffix[1:].lower() not in figures.image_formats():
+        raise UsageError(f"--out '{args.out}': a track is drawn as "
+                         f"{', '.join(figures.image_formats())}; name a file ending in one")
     track = load_track(args.file)
     out = args.out if args.out is not None else Path(f"{file_stem(track.name)}.png")
+    _output_file(out, args.overwrite)
     figures.track_3d(track, {}, out)
     arcs = sum(1 for seg in track.segments if seg.is_arc)
     print(f"track '{track.name}': {track.length:.2f} m, {len(track.segments)} segments "

@@ -209,6 +209,7 @@ def _add_track(sub: _Subparsers) -> None:
     trk.add_argument("file", help="a TOML track file or a bundled track name")
     trk.add_argument("--out", type=Path, default=None,
                      help="the PNG to write (default: the track's name, .png)")
+    trk.add_argument("--overwrite", action="store_true", help="replace the image if it exists")
 
 
 def _add_compare(sub: _Subparsers) -> None:
@@ -234,3 +235,4 @@ def _add_export(sub: _Subparsers) -> None:
     exp.add_argument("trace", type=Path)
     exp.add_argument("--step", type=int, default=0, help="which QP (default 0, the first)")
     exp.add_argument("--out", type=Path, required=True, help="the .npz file to write")
+    exp.add_argument("--overwrite", action="store_true", help="replace the file if it exists")
