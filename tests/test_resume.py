@@ -210,3 +210,27 @@ def test_an_interruption_before_the_first_case_leaves_a_run_to_resume(tmp_path, 
                                                               capsys)
     assert main(["--resume", str(out)]) == 0
     assert [c["id"] for c in load_results(out)["cases"]] == ["lqr"]
+
+
+# --- a stored --record never chooses where a resume writes (class 7) ------------------------
+
+@pytest.mark.parametrize("where", ["ABSOLUTE", "../outside.npz", "run/../x.npz", "x.npz"])
+def test_resume_refuses_a_stored_record_outside_the_run(lqr_run, capsys, monkeypatch, where):
+    monkeypatch.chdir(lqr_run.parent)
+    if where == "ABSOLUTE":
+        where = str(lqr_run.parent / "elsewhere" / "trace.npz")
+    command = ["qpbench", "run", "--controllers", "mpc", "--solvers", "piqp", "--track",
+               TRACK, "--no-replay", "-q", "--record", where, "--out", str(lqr_run)]
+    before = edit_meta(lqr_run, command=command)
+    err = one_line_exit_2(["--resume", str(lqr_run)], capsys)
+    assert "records its trace to" in err and "outside its directory" in err
+    assert (lqr_run / "results.json").read_bytes() == before
+    assert not (lqr_run.parent / where).exists()
+
+
+def test_resume_takes_a_stored_record_inside_the_run(lqr_run, monkeypatch):
+    from qpbench.cli.main import _check_stored_record
+
+    monkeypatch.chdir(lqr_run.parent)
+    _check_stored_record(Path("run/trace.npz"), lqr_run)  # inside: no error
+    _check_stored_record(None, lqr_run)

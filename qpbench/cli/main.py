@@ -102,7 +102,19 @@ def _resumed(parser: argparse.ArgumentParser, argv: list[str], out: Path) -> arg
     args = parser.parse_args([*_stored_run(out, meta), "--out", str(out)])
     args.resume, args.overwrite = out, False
     args.track = stored_track_file(meta, args.track) or args.track  # from any directory
+    _check_stored_record(args.record, out)
     return args
+
+
+def _check_stored_record(record: Path | None, out: Path) -> None:
+    """Refuse a stored ``--record`` outside the run directory: a file must not choose.
+
+    The stored command is the results file's content; resuming it may write the trace
+    again, so only a path inside the run's own directory is taken from it.
+    """
+    if record is not None and not record.resolve().is_relative_to(out.resolve()):
+        raise UsageError(f"the run in '{out}' records its trace to '{record}', outside its "
+                         "directory: resuming it would write there; run it again instead")
 
 
 def _other_options(tokens: list[str], out: Path) -> list[str]:
