@@ -79,9 +79,10 @@ class LMPCParameters:
                                           tube.lower, tube.upper)
         self._last_start = len(safe_set) - max(K, N + 1)
         """The last start whose K points and N track rows lie within the safe set."""
-        self._search = SafeSetSearch(points=safe_set.positions, back=SEARCH_BACK,
-                                     ahead=SEARCH_AHEAD, position=POSITION)
-        """The constant arguments of :func:`qpbench.control._kernels.nearest_around`."""
+        self._search = tuple(SafeSetSearch(points=safe_set.positions, back=SEARCH_BACK,
+                                           ahead=SEARCH_AHEAD, position=POSITION))
+        """The constant arguments of :func:`qpbench.control._kernels.nearest_around`, named
+        by their bundle and kept as a plain tuple, which unpacks at the call faster."""
         self.reset()
 
     def reset(self) -> None:

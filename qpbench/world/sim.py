@@ -125,7 +125,7 @@ def fly_lap(
     controller.reset()
     hint, finish, reason = 0, None, ""
     coords[0] = waypoints.project_one(xs[0, POSITION], 0)[:3]
-    step = _bind_step(model, waypoints, limits.stall_steps, xs, us, coords, progress)
+    step = tuple(_bind_step(model, waypoints, limits.stall_steps, xs, us, coords, progress))
     max_excursion, stall_m = limits.max_excursion_m, limits.stall_m
     k = 0
     while finish is None or k < finish + extra_steps:
@@ -133,7 +133,7 @@ def fly_lap(
             reason = f"no finish within {k} steps"
             break
         u = controller.control(xs[k])
-        hint, flown, excursion, gain = lap_step(*step, k, u, hint)
+        hint, flown, excursion, gain = lap_step(*step, k, u, hint)  # step: a plain tuple
         k += 1
         if finish is None:
             if flown >= length:
