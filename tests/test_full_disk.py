@@ -80,9 +80,13 @@ def test_a_trace_export_on_a_full_disk_leaves_nothing(tmp_path):
 
 def test_a_run_on_a_full_disk_keeps_its_finished_cases(tmp_path):
     """The LQR case's files fit under the limit; the MPC case's solves.csv does not."""
+    args = ("--controllers", "lqr,mpc", "--solvers", "osqp", "--track", "loop", "--in-process",
+            "--no-replay", "-q")
+    # the same run unlimited first: numba's kernel cache (files past the limit) is written
+    # now, as on any machine that ran qpbench before, not by the limited child
+    assert cli_main.main([*args, "--out", str(tmp_path / "warm")]) == 0
     out = tmp_path / "run"
-    done = limited(40_000, "--controllers", "lqr,mpc", "--solvers", "osqp", "--track", "loop",
-                   "--in-process", "--no-replay", "-q", "--out", str(out), cwd=tmp_path)
+    done = limited(40_000, *args, "--out", str(out), cwd=tmp_path)
     assert_one_line(done, "cannot write", "solves.csv", "File too large")
     assert temporaries(tmp_path) == []
     doc = load_results(out)
