@@ -17,6 +17,7 @@ import textwrap
 import time
 
 import pytest
+from support import one_error
 
 from qpbench.cli.main import main
 from qpbench.control.receding import RecedingController
@@ -32,15 +33,8 @@ LQR = ["--controllers", "lqr", "--track", "loop", "-q"]
 
 
 def one_line_exit_2(argv, capsys):
-    """Run ``argv``; assert exit code 2 and one line on stderr, and return that line."""
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err.strip()
-    assert code == 2, err
-    assert len(err.splitlines()) == 1 and err.startswith("qpbench: error: "), err
-    return err
+    """Run ``argv``: exit code 2, one line on stderr and no warning; that line."""
+    return one_error(capsys, argv).strip()
 
 
 @pytest.fixture(scope="module")

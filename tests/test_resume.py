@@ -10,6 +10,7 @@ from importlib import resources
 from pathlib import Path
 
 import pytest
+from support import one_error
 
 import qpbench.cli.runner as runner
 import qpbench.measure.replay as replay_module
@@ -23,14 +24,8 @@ TRACK = "loop"
 
 
 def one_line_exit_2(argv, capsys):
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err.strip()
-    assert code == 2, err
-    assert len(err.splitlines()) == 1 and err.startswith("qpbench: error: "), err
-    return err
+    """Run ``argv``: exit code 2, one line on stderr and no warning; that line."""
+    return one_error(capsys, argv).strip()
 
 
 @pytest.fixture
