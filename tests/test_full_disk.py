@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from support import record_small_trace
 
+import qpbench
 from qpbench.cli import main as cli_main
 from qpbench.errors import ResultsError
 from qpbench.results import files
@@ -38,9 +39,16 @@ pytestmark = pytest.mark.skipif(not hasattr(os, "fork") or sys.platform != "linu
 
 
 def limited(limit, *args, cwd):
-    """``qpbench ARGS`` in a child process that may write no file past ``limit`` bytes."""
+    """``qpbench ARGS`` in a child process that may write no file past ``limit`` bytes.
+
+    The child imports the qpbench these tests import (and so shares its kernel cache),
+    not whichever copy its working directory would find.
+    """
+    here = str(Path(qpbench.__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [here, *filter(None, [os.environ.get("PYTHONPATH")])])}
     return subprocess.run([sys.executable, "-c", LIMITED, str(limit), *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=300, check=False)
+                          env=env, capture_output=True, text=True, timeout=300, check=False)
 
 
 def temporaries(directory):
