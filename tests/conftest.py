@@ -3,6 +3,8 @@
 import faulthandler
 import gc
 import os
+import shutil
+from pathlib import Path
 
 import pytest
 
@@ -63,3 +65,15 @@ def gc_during_solves(monkeypatch):
         return seen
 
     return watch
+
+
+SMALL_RUN = Path(__file__).parent / "data" / "small-run"
+"""A small run's files (results, solves, laps, replay), for the readers and the report."""
+
+
+@pytest.fixture
+def run_dir(tmp_path):
+    """A copy of :data:`SMALL_RUN` to read and to damage."""
+    out = tmp_path / "run"
+    shutil.copytree(SMALL_RUN, out)
+    return out

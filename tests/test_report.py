@@ -1,21 +1,11 @@
 """The report renders from a stored small run, with every figure and section."""
 
 import json
-import shutil
 from pathlib import Path
-
-import pytest
 
 from qpbench.cli.main import main
 
 DATA = Path(__file__).parent / "data" / "small-run"
-
-
-@pytest.fixture
-def run_dir(tmp_path):
-    out = tmp_path / "run"
-    shutil.copytree(DATA, out)
-    return out
 
 
 def test_report_renders_every_figure_and_section(run_dir, capsys):

@@ -24,13 +24,6 @@ from qpbench.results.readers import Unreadable, read_npz
 DATA = Path(__file__).parent / "data" / "small-run"
 
 
-@pytest.fixture
-def run_dir(tmp_path):
-    out = tmp_path / "run"
-    shutil.copytree(DATA, out)
-    return out
-
-
 def edit_results(run_dir, change):
     path = run_dir / "results.json"
     doc = json.loads(path.read_text())
