@@ -2,13 +2,16 @@
 
 Overhead is everything in a step except the backend call: gathering the safe set and the
 tube, writing the QP's values, shifting the warm start, checking the solution's residuals
-(the controller's part), plus the plant step and the lap-progress projection (the
+(the controller's part), the form's work around the call (condensing the step's values
+into the condensed or stage-wise QP, its hint, expanding the answer to the sparse one;
+nothing on the sparse form), plus the plant step and the lap-progress projection (the
 simulation's part). Each lap is flown twice: live, and replayed with the solver's answers
 handed back in order, which isolates the harness from the solver's effect on the caches.
 Each solver flies the same laps from the LQR lap; a solver that takes no warm start (PIQP)
 is given no hint, so its steps skip the shift except after a failed solve, and one that
-does (OSQP) pays for it. Run as
-``python benchmarks/bench_overhead.py [--solvers piqp,osqp] [--laps 3]``.
+does (OSQP) pays for it. Each solver flies each of ``--forms`` it takes (a form it does not
+take is said and skipped). Run as
+``python benchmarks/bench_overhead.py [--solvers piqp,osqp] [--forms sparse,condensed] [--laps 3]``.
 """
 
 from __future__ import annotations
@@ -19,12 +22,14 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from formulations.forms import FORMS
 from qpbench.cli.options import positive_int
 from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.errors import QPBenchError
 from qpbench.measure.stats import collector_paused
 from qpbench.solvers import backend_class, make_backend
+from qpbench.solvers.forms import build_form, with_form
 from qpbench.world.sim import fly_lap
 from qpbench.world.track_file import load_track
 
@@ -62,51 +67,65 @@ class Replay:
         self.results.append(result)
         return result
 
+    def close(self):
+        self.backend.close()
+
     def replaying(self):
         answers = iter(self.results)
         self.solve = lambda update, hint: next(answers)
         return self
 
 
-def fly(world, form, formulation, backend, previous):
-    controller = RecedingController(world.lmpc_parameters(formulation, previous, form), backend)
+def fly(world, constraints, formulation, backend, previous):
+    params = world.lmpc_parameters(formulation, previous, constraints)
+    controller = RecedingController(params, backend)
     timer = StepTimer(controller)
     with collector_paused():  # as the experiment flies its laps
         lap = fly_lap(world.model, world.waypoints, timer, extra_steps=world.K + world.N)
     steps = np.diff(np.array(timer.marks))
-    calls = np.array([r.call_ns for r in controller.records[:-1]])
-    ctrl = np.array([r.overhead_ns for r in controller.records[:-1]])
-    return lap, ctrl, steps - calls - ctrl, calls
+    records = controller.records[:-1]
+    calls = np.array([r.call_ns for r in records])
+    ctrl = np.array([r.overhead_ns for r in records])
+    form = np.array([r.form_ns for r in records])
+    return lap, ctrl, form, steps - calls - ctrl - form, calls
 
 
-def table(title, ctrl, sim, calls):
-    ctrl, sim, calls = (np.concatenate(a) / 1e3 for a in (ctrl, sim, calls))
+def table(title, ctrl, form, sim, calls):
+    ctrl, form, sim, calls = (np.concatenate(a) / 1e3 for a in (ctrl, form, sim, calls))
     print(f"{title}, {ctrl.size} steps")
-    print(f"  {'part':32s} {'median us':>10s} {'p99 us':>10s}")
-    parts = (("controller (params, hint, check)", ctrl), ("simulation (plant, progress)", sim),
-             ("harness overhead, total", ctrl + sim), ("backend call", calls))
+    print(f"  {'part':34s} {'median us':>10s} {'p99 us':>10s}")
+    parts = (("controller (params, hint, check)", ctrl),
+             ("form (condense, hint, expand)", form),
+             ("simulation (plant, progress)", sim),
+             ("harness overhead, total", ctrl + form + sim), ("backend call", calls))
     for name, v in parts:
-        print(f"  {name:32s} {np.median(v):10.1f} {np.percentile(v, 99):10.1f}")
+        print(f"  {name:34s} {np.median(v):10.1f} {np.percentile(v, 99):10.1f}")
 
 
-def overhead(world, form, solver, laps):
-    """Fly ``laps`` LMPC laps from the LQR lap, live and replayed; print both tables."""
-    formulation = world.lmpc(form)
+def overhead(world, constraints, solver, form_name, laps):
+    """Fly ``laps`` LMPC laps from the LQR lap, live and replayed; print both tables.
+
+    The replay sits between the form and the solver, so that the replayed laps still
+    condense each step and expand each answer.
+    """
+    formulation = world.lmpc(constraints)
     previous = world.lqr_lap
-    live, replayed = ([], [], []), ([], [], [])
+    live, replayed = ([], [], [], []), ([], [], [], [])
     for _ in range(laps):
-        replay = Replay(make_backend(solver, formulation.qp))
-        lap, *parts = fly(world, form, formulation, replay, previous)
+        form = build_form(form_name, formulation.qp)
+        replay = Replay(make_backend(solver, form.qp, form=form.name))
+        lap, *parts = fly(world, constraints, formulation, with_form(replay, form), previous)
         for acc, part in zip(live, parts):
             acc.append(part)
-        again, *parts = fly(world, form, formulation, replay.replaying(), previous)
+        again, *parts = fly(world, constraints, formulation,
+                            with_form(replay.replaying(), form), previous)
         assert again.steps == lap.steps and np.array_equal(again.log.x, lap.log.x)
         for acc, part in zip(replayed, parts):
             acc.append(part)
         previous = lap
     hint = "takes a hint" if replay.takes_hint else "takes no hint"
-    print(f"LMPC, {solver} ({hint}), {form.name} constraints, {laps} laps, threads pinned "
-          "to 1; target: harness overhead at most 50 us median")
+    print(f"LMPC, {solver} ({hint}) on the {form_name} form, {constraints.name} constraints, "
+          f"{laps} laps, threads pinned to 1; target: harness overhead at most 50 us median")
     table("closed loop with the solver", *live)
     table("the same laps replayed (solver answers handed back, no solve between steps)",
           *replayed)
@@ -115,21 +134,28 @@ def overhead(world, form, solver, laps):
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--solvers", default="piqp,osqp")
+    parser.add_argument("--forms", default="sparse")
     parser.add_argument("--constraints", default="paper")
     parser.add_argument("--laps", type=positive_int, default=3)
     parser.add_argument("--laps-only", action="store_true", help="skip the whole experiment")
     args = parser.parse_args()
-    solvers = args.solvers.split(",")
+    solvers, forms = args.solvers.split(","), args.forms.split(",")
     try:  # an unknown or missing solver, or unknown constraints: say so before any lap
-        form = ConstraintForm.named(args.constraints)
-        for solver in solvers:
-            backend_class(solver)
+        constraints = ConstraintForm.named(args.constraints)
+        takes = {solver: backend_class(solver).capabilities.forms for solver in solvers}
+        for name in forms:
+            if name not in FORMS:
+                raise QPBenchError(f"unknown form '{name}' (choose from {', '.join(FORMS)})")
     except QPBenchError as exc:
         parser.error(str(exc))
     world = World(load_track("paper"))
     with threadpool_limits(1):
         for solver in solvers:
-            overhead(world, form, solver, args.laps)
+            for name in forms:
+                if name in takes[solver]:
+                    overhead(world, constraints, solver, name, args.laps)
+                else:
+                    print(f"{solver} does not take the {name} form: skipped")
 
     if args.laps_only:
         return
@@ -138,9 +164,9 @@ def main() -> None:
     from qpbench.run.flight import run_case
     for controller_name in ("mpc", "lmpc"):
         run_case(world, Case(controller_name, solvers[0], "hot", "default", "paper",
-                             args.constraints), RunOptions(laps=30))
-    print(f"whole experiment (LQR, MPC, 30 LMPC laps) with {solvers[0]}: "
-          f"{time.perf_counter() - t0:.1f} s wall time")
+                             args.constraints, form=forms[0]), RunOptions(laps=30))
+    print(f"whole experiment (LQR, MPC, 30 LMPC laps) with {solvers[0]} on the {forms[0]} "
+          f"form: {time.perf_counter() - t0:.1f} s wall time")
 
 
 if __name__ == "__main__":

@@ -103,7 +103,8 @@ class CondensedForm:
         self.S = -Ex_inv @ Ew
         self.s_cols = np.flatnonzero(np.diff(E[:, self.w_vars].tocsc().indptr))
         """The columns of ``S`` that can be nonzero (the inputs'): the others are zero."""
-        self._S_u = np.ascontiguousarray(self.S[:, self.s_cols])
+        self._S_u = _csr_arrays(sp.csr_matrix(self.S[:, self.s_cols]))
+        """``S`` in the columns ``s_cols``, its nonzeros only (CSR): about a third of it."""
         where = np.searchsorted(self.e_rows, self.initial_rows)
         b = self.sparse.l[self.e_rows].copy()
         b[where] = 0.0
@@ -111,6 +112,8 @@ class CondensedForm:
         self.c = Ex_inv @ b
         U = sp.csr_matrix(np.triu(Ex.T, 1))  # E_x' without its unit diagonal
         self._U = _csr_arrays(U)
+        self._L = _csr_arrays(sp.csr_matrix(np.tril(Ex, -1)))  # E_x without its diagonal
+        self._Ew = _csr_arrays(sp.csr_matrix(Ew))
         self._nu, self._r = np.empty(Ex.shape[0]), np.empty(Ex.shape[0])
 
     def _build_cost(self) -> None:
@@ -159,7 +162,6 @@ class CondensedForm:
         self._redo = _kernel_rows(kept, again, is_x, x_col, w_col, self._recondensed)
         if np.isin(self._redo[5], self.s_cols).any():
             raise ValueError("CondensedForm: a tube row has an entry in an input's column")
-        self._row = np.zeros(self.s_cols.size)
         self._redo_entries = self._redo[5] * m_c + np.repeat(self._recondensed,
                                                              np.diff(self._redo[4]))
 
@@ -191,6 +193,16 @@ class CondensedForm:
                     self._redo_entries, self._copy[0]]
         A_changing = np.unique(np.concatenate(changing)).astype(np.int64)
         self._A_values = data[A_changing].copy()
+        flat, pos = self._copy
+        at = np.searchsorted  # each changing entry's place among the QP's A_changing
+        self._rows_kernel = (
+            *self._redo,
+            _int64(at(A_changing, np.add.outer(self.s_cols * m_c, self._recondensed))),
+            _int64(at(A_changing, self._redo_entries)), _int64(flat), _int64(pos),
+            np.ascontiguousarray(self._copy_base), _int64(at(A_changing, flat)),
+            *self._S_u, _int64(self.s_cols), np.zeros((self._recondensed.size, self.s_cols.size)),
+        )
+        """The constant arguments of :func:`formulations._condensing.condense_rows`."""
         q, l, u = np.zeros(n_w), np.zeros(m_c), np.zeros(m_c)
         return SparseQP(P, q, A, l, u, layout, A_changing)
 
@@ -200,7 +212,7 @@ class CondensedForm:
         return CondenseArrays(
             self._changing, _int64(self.initial_rows), _int64(self.k_rows),
             _int64(self.w_vars), _int64(self.x_vars), _int64(self.s_cols), self.Phi, self.c,
-            self._G_Phi, self._G_c, np.ascontiguousarray(self._S_u.T), *self._Ax_arrays,
+            self._G_Phi, self._G_c, *self._S_u, *self._Ax_arrays,
             _int64(self._Ax_pos),
             *self._Pxx, self._A_now, self._Ax.data, self._s0, self._q_x, qp.q, qp.l, qp.u)
 
@@ -208,11 +220,8 @@ class CondensedForm:
     def update(self, update: QPUpdate) -> QPUpdate:
         """Condense one step's sparse values into this form's QP (in place) and return them."""
         self._write(update.q, update.l, update.u, update.A_values)
-        condense_rows(*self._redo, self._A_now, self._S_u, self.s_cols, self._row,
-                      self.A_dense)
-        flat, pos = self._copy
-        self.qp.A.data[flat] = self._copy_base + self._A_now[pos]
-        np.take(self.qp.A.data, self.qp.A_changing, out=self._A_values)
+        condense_rows(*self._rows_kernel, self._A_now, self.A_dense, self.qp.A.data,
+                      self._A_values)
         return self._update
 
     def _write(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, A_values: np.ndarray) -> None:
@@ -229,7 +238,7 @@ class CondensedForm:
         z = np.empty(self.sparse.n)
         y_sparse = self._empty if y is None else np.empty(self.sparse.m)
         a = self._vector_arrays
-        expand_condensed(a.w_vars, a.x_vars, a.s_cols, self._S_u, self._s0, self._q_x,
+        expand_condensed(a.w_vars, a.x_vars, *self._L, *self._Ew, self._s0, self._q_x,
                          a.k_rows, self._e_rows, *self._Ax_arrays, self._Ax.data,
                          *self._P_x, *self._U, self._r, self._nu,
                          np.ascontiguousarray(x, dtype=float),

@@ -74,28 +74,55 @@ class DAQPBackend(Backend):
         """DAQP's settings, as attributes (its ``Model.settings`` is a dict)."""
         return types.SimpleNamespace(**daqp.Model().settings)
 
+    @property
+    def takes_hint(self) -> bool:
+        """Only in ``warm`` mode.
+
+        ``hot`` starts from its own last working set (module docs), so the harness makes it
+        no hint (the shifted plan is still made after a failed solve).
+        """
+        return self.mode == "warm"
+
     def _setup(self) -> None:
         if not hasattr(self, "_parts"):
-            self._parts = DenseParts(self.qp)
-            n, g = self.qp.n, self._parts.general.size
-            self._sense = np.zeros(n + g + self._parts.eq.size, dtype=np.int32)
-            self._sense[n + g:] = EQUALITY
-            self._A = np.zeros((g + self._parts.eq.size, n))
+            self._bind()
         self._refresh()
         self._model = daqp.Model()
         self._model.settings = dict(self.solver_settings)
         self._start: WarmStart | None = None
         self._set_up = False
 
+    def _bind(self) -> None:
+        """DAQP's arrays, made once: the rows stacked as it takes them, and their maps.
+
+        Its ``A`` is the condensed form's general rows, then its equalities; its bounds are
+        every variable's simple bound, then those rows'. A step rewrites only the rows it
+        changes, straight from the condensed ``A``, and the bounds.
+        """
+        p = self._parts = DenseParts(self.qp)
+        n, g = self.qp.n, p.general.size
+        self._sense = np.zeros(n + g + p.eq.size, dtype=np.int32)
+        self._sense[n + g:] = EQUALITY
+        self._rows = np.concatenate([p.general, p.eq])
+        self._A = np.ascontiguousarray(DenseParts.dense_A(self.qp)[self._rows])
+        changing = np.unique(np.asarray(self.qp.A_changing) % max(self.qp.m, 1))
+        self._changing = np.flatnonzero(np.isin(self._rows, changing))
+        size = n + g + p.eq.size
+        self._upper, self._lower = np.full(size, np.inf), np.full(size, -np.inf)
+        self._f = np.zeros(n)
+
     def _refresh(self) -> None:
-        """The parts' current values, stacked as DAQP takes them."""
-        p = self._parts
-        p.refresh(self.qp)
-        g = p.general.size
-        self._A[:g], self._A[g:] = p.G, p.A_eq
-        self._upper = np.concatenate([p.x_u, p.h_u, p.b])
-        self._lower = np.concatenate([p.x_l, p.h_l, p.b])
-        self._f = np.array(self.qp.q)
+        """The QP's current values in DAQP's arrays, in place."""
+        qp, p, n = self.qp, self._parts, self.qp.n
+        rows = self._rows[self._changing]
+        self._A[self._changing] = DenseParts.dense_A(qp)[rows]
+        self._upper[p.box_vars] = qp.u[p.box]
+        self._lower[p.box_vars] = qp.l[p.box]
+        np.take(qp.u, self._rows, out=self._upper[n:])
+        np.take(qp.l, self._rows, out=self._lower[n:])
+        g = n + p.general.size
+        self._upper[g:] = self._lower[g:]  # the equalities' right-hand side, b = l
+        self._f[:] = qp.q
 
     def _update(self, update: QPUpdate) -> None:
         self._refresh()
