@@ -90,3 +90,32 @@ def test_a_run_from_before_forms_resumes_with_no_form_time():
                                        ["cut", "1"]]
     other = [["case", "something"], ["a", "b"]]
     assert _upgraded(other, columns) is other  # not an older header: refused by the caller
+
+
+def test_a_step_of_the_solver_is_its_call_and_the_forms_work():
+    """``step_ms`` adds the condensing and the expansion to the call; the deadline counts it."""
+    from qpbench.measure.record import SolveRecord
+    from qpbench.run.summary import solve_summary
+    from qpbench.solvers.base import SolveResult, Status
+
+    def record(call_ms, form_ms):
+        result = SolveResult(Status.SOLVED, None, None, 5, form_ns=int(form_ms * 1e6))
+        return SolveRecord.of(0, result, None, "", 0, int(call_ms * 1e6), 1000)
+
+    summary = solve_summary([record(49.0, 2.0), record(1.0, 0.5), record(2.0, 0.5)])
+    assert summary["call_ms"]["median"] == 2.0
+    assert summary["step_ms"]["median"] == 2.5 and summary["step_ms"]["max"] == 51.0
+    assert summary["deadline_misses"] == 1  # 49 ms of call + 2 ms of condensing > 50 ms
+
+
+def test_the_choice_ranks_the_solvers_step_not_its_bare_call():
+    """A condensed case whose call is the fastest but whose call and condensing are not."""
+    from qpbench.report.eligibility import call_ms
+
+    dense = entry("daqp", "condensed", 0.8, 0.5)
+    dense["solves"]["step_ms"] = {"median": 1.3, "p99": 2.0}
+    sparse = entry("piqp", "sparse", 1.0)
+    sparse["solves"]["step_ms"] = {"median": 1.0, "p99": 1.5}
+    assert call_ms(dense, "median") == 1.3 and call_ms(sparse, "median") == 1.0
+    assert min([dense, sparse], key=lambda c: call_ms(c, "median")) is sparse
+    assert call_ms(entry("piqp", "sparse", 1.0), "median") == 1.0  # a file without step_ms

@@ -101,7 +101,10 @@ def recommend(cases: list[Case], accuracy: dict[str, float], meta: dict[str, Any
              f"Eligible: the case ran to its end, at least {SUCCESS_NEEDED:.0%} of its solves "
              f"passed the harness's rule, and its last lap is at most {LAP_SLACK:.0%} slower "
              "than the best of its group. Every case is listed; ratios are to the best of "
-             "the group (1.0 = best).", "", margin_text, ""]
+             "the group (1.0 = best). A call's time is the solver's whole share of a step: "
+             "on the condensed and stage-wise forms it includes the form's work (condensing "
+             "the step, expanding the answer), which a deployed controller pays too.", "",
+             margin_text, ""]
     groups: dict[tuple[str, str], list[Case]] = {}
     for c in cases:
         if c["controller"] != "lqr" and c["solves"]["count"]:

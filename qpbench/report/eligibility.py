@@ -26,8 +26,14 @@ def success_rate(case: Case) -> float:
 
 
 def call_ms(case: Case, key: str) -> float:
-    """A statistic of the backend call (the solve time in files without call times)."""
-    stats = case["solves"].get("call_ms") or case["solves"]["solve_ms"]
+    """A statistic of the solver's time in a step, what the choice ranks.
+
+    The backend call plus, on the condensed and stage-wise forms, the form's work around it
+    (condensing the step's values, expanding the answer): ``step_ms``. Files without it
+    give the call alone (``call_ms``), older ones the solve time.
+    """
+    solves = case["solves"]
+    stats = solves.get("step_ms") or solves.get("call_ms") or solves["solve_ms"]
     value = stats.get(key)
     return float("inf") if value is None else float(value)
 

@@ -39,8 +39,9 @@ def misses(case: Case) -> int | None:
 
 
 def worst_ms(case: Case) -> float | None:
-    """The case's slowest backend call."""
-    value = (case["solves"].get("call_ms") or case["solves"]["solve_ms"]).get("max")
+    """The case's slowest step of the solver: its call and the form's work (or the call)."""
+    solves = case["solves"]
+    value = (solves.get("step_ms") or solves.get("call_ms") or solves["solve_ms"]).get("max")
     return float(value) if isinstance(value, (int, float)) else None
 
 

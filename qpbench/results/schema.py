@@ -188,7 +188,7 @@ SOLVES = Obj({"count": _COUNT, "failed": _COUNT, "iterations": STATS, "solve_ms"
               "failures_by_reason": MapOf(_COUNT), "deadline_ms": Num(null=True, minimum=0),
               "budget_ms": Num(null=True, minimum=0),
               "budget_misses": Num(whole=True, minimum=0, null=True), "gap_steps": STATS,
-              "overhead_ms": STATS, "form_ms": STATS})
+              "overhead_ms": STATS, "form_ms": STATS, "step_ms": STATS})
 PARAMS = Obj({key: Num(whole=True) for key in ("horizon", "safe_set_points", "laps")})
 CASE = Obj(
     {"id": _TEXT, "controller": _TEXT, "solver": _TEXT_OR_NULL, "mode": _TEXT_OR_NULL,

@@ -111,6 +111,7 @@ def solve_summary(
         return np.array([getattr(r, name) for r in records], dtype=float) * scale
 
     call_ms = values("call_ns", 1e-6)
+    step_ms = call_ms + values("form_ns", 1e-6)  # the solver's share of a step
     iterations = values("iterations")
     iterations[iterations < 0] = np.nan  # the solver did not say
     found = np.isfinite(values("primal_residual"))
@@ -124,15 +125,16 @@ def solve_summary(
         "success_rate": ok / len(records) if records else None,
         "no_duals": int(np.sum(found & ~np.isfinite(values("dual_residual")))),
         "deadline_ms": DT * 1e3,
-        "deadline_misses": int(np.sum(call_ms > DT * 1e3)),
+        "deadline_misses": int(np.sum(step_ms > DT * 1e3)),
         "budget_ms": budget_ms,
-        "budget_misses": None if budget_ms is None else int(np.sum(call_ms > budget_ms)),
+        "budget_misses": None if budget_ms is None else int(np.sum(step_ms > budget_ms)),
         "solve_ms": summary(values("solve_ns", 1e-6), shift),
         "call_ms": summary(call_ms, shift),
         "setup_ms": summary(values("setup_ns", 1e-6)),
         "update_ms": summary(values("update_ns", 1e-6)),
         "overhead_ms": summary(values("overhead_ns", 1e-6)),
         "form_ms": summary(values("form_ns", 1e-6)),
+        "step_ms": summary(step_ms, shift),
         "iterations": summary(iterations),
         "primal_residual": summary(values("primal_residual")),
         "dual_residual": summary(values("dual_residual")),
