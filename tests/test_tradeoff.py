@@ -14,6 +14,7 @@ from qpbench.errors import ConfigError, UsageError
 from qpbench.run.tradeoff import (
     QUICK,
     TradeoffSpec,
+    check_grid,
     parse_budgets,
     parse_tolerances,
     plan_points,
@@ -75,6 +76,35 @@ def test_every_native_backend_takes_its_budget_and_stops_there(name):
     update = to_update(qp, steps[0])
     qp.apply(update)
     result, reference = capped.solve(update, hint), free.solve(update, hint)
+    assert reference.status is Status.SOLVED and reference.iterations > 1
+    assert result.status is not Status.SOLVED and result.iterations <= 1
+
+
+OWN_FORM = [(s, f) for s, f in (("daqp", "condensed"), ("hpipm", "stagewise"),
+                                 ("qpoases", "condensed")) if s in available()]
+
+
+@pytest.mark.parametrize(("name", "form_name"), OWN_FORM)
+def test_the_structure_exploiting_backends_take_their_budget_too(name, form_name):
+    """DAQP's and qpOASES's working-set changes, HPIPM's iterations, capped at one on an MPC
+    step (a short horizon: qpOASES is dense) that each solves in more."""
+    from qpbench.control.scenario import ConstraintForm, World
+    from qpbench.solvers.forms import build_form
+    from qpbench.world.track_file import load_track
+
+    world = World(load_track("paper"), horizon=6, safe_set_points=12)
+    tube = ConstraintForm.named("safe")
+    f = world.mpc(tube)
+    params = world.mpc_parameters(f, tube)
+    params.reset()
+    update = params.write(world.lqr_lap.log.x[40], None)[0]
+    form = build_form(form_name, f.qp)
+    own = form.update(update)
+    cls = backend_class(name)
+    assert ITERATION_SETTINGS[cls.solver] in cls.effective_settings(budget_profile(1), {})
+    capped, free = (make_backend(name, form.qp, mode="cold", profile=p, form=form_name)
+                    for p in (budget_profile(1), "default"))
+    result, reference = capped.solve(own, None), free.solve(own, None)
     assert reference.status is Status.SOLVED and reference.iterations > 1
     assert result.status is not Status.SOLVED and result.iterations <= 1
 
@@ -191,6 +221,27 @@ def test_the_quick_grid():
     assert len(points) == 1 + 1 + 2 * 5 and len({p.id for p in points}) == len(points)
     assert {p.laps for p in points[1:]} == {3} and {p.track for p in points} == {"loop"}
     assert {p.params["form"] for p in points} == {"sparse"}
+
+
+def test_the_grid_over_forms_flies_each_solver_on_the_forms_it_takes():
+    """DAQP and qpOASES on the condensed form only, qpOASES on no tolerance ladder (it has
+    no residual tolerance), one reference per constraint form on the sparse form."""
+    spec = TradeoffSpec(("piqp", "daqp", "qpoases"), (0.1, 1e-6), (5, 50), ("safe",),
+                        "loop", 2, forms=("sparse", "condensed"))
+    points = plan_points(spec)
+    flown = {(p.case.solver, p.params["form"], p.params["axis"]) for p in points[1:]}
+    assert flown == {("piqp", "sparse", "reference"),
+                     *{(s, f, a) for s in ("piqp",) for f in ("sparse", "condensed")
+                       for a in ("tolerance", "budget")},
+                     ("daqp", "condensed", "tolerance"), ("daqp", "condensed", "budget"),
+                     ("qpoases", "condensed", "budget")}
+    assert all(p.case.form == p.params["form"] for p in points[1:])
+    assert len({p.id for p in points}) == len(points)
+    assert {p.case.id for p in points if p.params["form"] == "condensed"} >= {
+        "lmpc/daqp/hot/iter=5/safe/condensed", "lmpc/piqp/hot/tol=0.1/safe/condensed"}
+    with pytest.raises(UsageError, match="qpoases: it takes none of the forms sparse"):
+        check_grid(TradeoffSpec(("qpoases",), forms=("sparse",)))
+    check_grid(spec)
 
 
 def test_a_spec_survives_its_file_and_refuses_a_damaged_one():

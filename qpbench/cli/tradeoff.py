@@ -12,6 +12,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from formulations.forms import FORMS
 from qpbench.cli import options as opt
 from qpbench.control.scenario import CONSTRAINTS
 from qpbench.errors import UsageError
@@ -20,10 +21,11 @@ from qpbench.results.outdir import check_dir_target, check_fresh, claim
 from qpbench.run.cases import DEFAULTS, ON_FAILURE
 from qpbench.run.tradeoff import (
     BUDGETS,
-    FORMS,
+    DEFAULT_FORMS,
     QUICK,
     TOLERANCES,
     TradeoffSpec,
+    check_grid,
     check_settings,
     parse_budgets,
     parse_tolerances,
@@ -51,8 +53,9 @@ def add_tradeoff(sub: Any, jobs: Any) -> None:
                     f"step (default {','.join(map(str, BUDGETS))})")
     tr.add_argument("--constraints", default=None, help="track constraint form(s): paper, "
                     f"safe (default {','.join(DEFAULTS.constraints)})")
-    tr.add_argument("--forms", default=None, help=f"QP form(s) (default {FORMS[0]}, the only "
-                    "one yet)")
+    tr.add_argument("--forms", default=None, help=f"QP form(s) of {', '.join(FORMS)}: each "
+                    "solver flies its ladders on those it takes (default "
+                    f"{','.join(DEFAULT_FORMS)})")
     tr.add_argument("--track", default=None,
                     help=f"bundled name or TOML file (default {DEFAULTS.track})")
     tr.add_argument("--laps", type=opt.positive_int, default=None,
@@ -133,12 +136,15 @@ def spec_of(args: argparse.Namespace) -> TradeoffSpec:
     pick = {name: getattr(args, name) if getattr(args, name) is not None else base[name]
             for name in ("track", "laps", "horizon", "safe_set_points", "on_failure")}
     load_track(pick["track"])  # a bad track is an error now, not in a worker
-    return TradeoffSpec(
+    spec = TradeoffSpec(
         solvers=tuple(opt.solvers(args.solvers)),
         tolerances=base["tolerances"] if args.tolerances is None else
         parse_tolerances(args.tolerances),
         budgets=base["budgets"] if args.budgets is None else parse_budgets(args.budgets),
         constraints=DEFAULTS.constraints if args.constraints is None else
         tuple(opt.choices(args.constraints, CONSTRAINTS, "constraints")),
-        forms=FORMS if args.forms is None else tuple(opt.choices(args.forms, FORMS, "forms")),
+        forms=DEFAULT_FORMS if args.forms is None else
+        tuple(opt.choices(args.forms, FORMS, "forms")),
         reference=reference_solver(args.reference), quick=args.quick, **pick)
+    check_grid(spec)
+    return spec

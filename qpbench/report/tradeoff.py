@@ -128,7 +128,8 @@ def twenty_hertz(g: Group) -> str:
     """What the sampling period buys solver ``g``: its iterations and the lap they reach."""
     cost = iteration_cost(g.points)
     fits = None if cost is None else cost.affordable()
-    head = f"At 20 Hz on this CPU, {g.solver} ({g.constraints})"
+    form = "" if g.form == "sparse" else f", {g.form}"
+    head = f"At 20 Hz on this CPU, {g.solver} ({g.constraints}{form})"
     if cost is None or fits is None:
         return f"{head}: no iteration fits in {PERIOD_MS:g} ms at the measured cost."
     within = [e for e in g.axis("budget") if e["params"]["value"] <= fits]
@@ -155,13 +156,14 @@ def _twenty_hertz(gs: list[Group]) -> list[str]:
 
 def _points(doc: dict[str, Any], gs: list[Group]) -> list[str]:
     lines = ["## Points", "", "| case | axis | rung | status | last lap (s) | vs reference | "
-             "most outside (m) | failed solves | answers applied / shifted | call median / "
-             "p99 / max ms | median iterations |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    refs = {(g.constraints, g.form): g.reference for g in gs}
+             "most outside (m) | failed solves | answers applied / shifted | solver ms a step "
+             "(call + form) median / p99 / max | median iterations |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    refs = {g.constraints: g.reference for g in gs}
     points = [c for c in doc["cases"] if isinstance(c.get("params"), dict)
               and c["params"].get("axis") in _AXES and c["solver"]]
     for c in sorted(points, key=_grid_order):
-        lines.append(_point_row(c, refs.get((c["constraints"], c["params"]["form"])),
+        lines.append(_point_row(c, refs.get(c["constraints"]),
                                 int(doc["meta"]["tradeoff"]["spec"]["laps"])))
     return lines + [""]
 
@@ -190,7 +192,9 @@ def _point_row(c: Entry, ref: float | None, laps: int) -> str:
     reasons = ", ".join(f"{k} {v}" for k, v in sorted(s.get("failures_by_reason", {}).items()))
     applied = s.get("failed_answers_applied", 0)
     iters = s["iterations"].get("median")
-    return (f"| {c['solver']}/{c['constraints']} | {p['axis']} | {_rung(p['value'], p['axis'])} "
+    form = "" if p.get("form", "sparse") == "sparse" else f"/{p['form']}"
+    return (f"| {c['solver']}/{c['constraints']}{form} | {p['axis']} | "
+            f"{_rung(p['value'], p['axis'])} "
             f"| {_status(c)} | {'-' if lap is None else f'{lap:.2f}'} | {versus} | "
             f"{excursion(c):.3f} | {s['failed']}{f' ({reasons})' if reasons else ''} | "
             f"{applied} / {s['failed'] - applied} | {_ms(call(c, 'median'))} / "

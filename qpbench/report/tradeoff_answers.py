@@ -2,7 +2,8 @@
 
 A point is *sufficient* when its case ended ``ok`` with every lap flown and completed, its
 last lap within :data:`LAP_MARGIN` of the exact reference's last lap (same constraint
-form), and no lap more than :data:`TUBE_MARGIN_M` outside the tube. The loosest
+form; one reference serves every QP form, which pose one problem), and no lap more than
+:data:`TUBE_MARGIN_M` outside the tube. The loosest
 sufficient tolerance is the loosest rung at which that point and every tighter one are
 sufficient; the smallest sufficient budget is the smallest at which that point and every
 larger one are: an answer that holds from there on, not a lucky rung.
@@ -53,8 +54,13 @@ def sufficient(entry: Entry, reference: float | None, laps: int) -> bool:
 
 
 def call(entry: Entry, key: str) -> float | None:
-    """A summary figure (``median``, ``p99``, ``max``) of a case's backend call times, ms."""
-    value = entry["solves"].get("call_ms", {}).get(key)
+    """A summary figure (``median``, ``p99``, ``max``) of a point's solver time a step, ms.
+
+    The backend call and the form's work around it (``step_ms``), or the call alone in files
+    without it.
+    """
+    solves = entry["solves"]
+    value = (solves.get("step_ms") or solves.get("call_ms") or {}).get(key)
     return None if value is None else float(value)
 
 
@@ -135,11 +141,11 @@ def groups(doc: dict[str, Any]) -> list[Group]:
     laps = int(doc["meta"]["tradeoff"]["spec"]["laps"])
     cases = [c for c in doc["cases"] if isinstance(c.get("params"), dict)
              and "axis" in c["params"] and (c["solver"] or c["params"]["axis"] == "lqr")]
-    refs = {(c["constraints"], c["params"]["form"]): last_lap(c, laps)
+    refs = {c["constraints"]: last_lap(c, laps)  # one per constraint form, any QP form
             for c in cases if c["params"]["axis"] == "reference"}
     found: dict[tuple[str, str, str], list[Entry]] = {}
     for c in cases:
         if c["params"]["axis"] in ("tolerance", "budget") and c["params"]["value"] is not None:
             found.setdefault((c["solver"], c["constraints"], c["params"]["form"]), []).append(c)
-    return [Group(s, k, f, refs.get((k, f)), pts, laps)
+    return [Group(s, k, f, refs.get(k), pts, laps)
             for (s, k, f), pts in sorted(found.items())]

@@ -8,9 +8,15 @@ realised through the profile table (:mod:`qpbench.solvers.profiles`). Beside the
 constraint form, the exact reference (:data:`REFERENCE_SOLVERS` at profile ``high``), and
 the LQR lap once per track, which every LMPC case starts from.
 
+Per QP form (:attr:`TradeoffSpec.forms`), each solver that takes the form flies its
+ladders on it; a solver without tolerance settings in the profile table (qpOASES, whose
+only tolerance is its homotopy's) flies no tolerance ladder, one without an iteration limit
+no budget ladder. The reference is one per constraint form, whatever the QP forms: an exact
+solve is the same closed loop on every form (the forms are one problem, tested), so the
+reference flies on its solver's own form, the sparse one where it takes it.
+
 The grid is a :class:`TradeoffSpec`, stored in the results' metadata so that
-``--resume`` goes on with the grid it began with. A later form axis (condensed,
-stage-wise) enters as :attr:`TradeoffSpec.forms`; only the sparse form exists here.
+``--resume`` goes on with the grid it began with.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from formulations.forms import FORMS
 from qpbench.control.receding import ON_FAILURE
 from qpbench.control.scenario import CONSTRAINTS
 from qpbench.errors import ConfigError, UsageError
@@ -38,8 +45,8 @@ BUDGETS = (5, 10, 20, 50, 100, 200, 500)
 """The default budget ladder (iterations per solve)."""
 QUICK = {"track": "loop", "laps": 3, "tolerances": (1e-1, 1e-3, 1e-6), "budgets": (5, 25)}
 """The ``--quick`` preset (what CI runs): a short track, few laps, short ladders."""
-FORMS = ("sparse",)
-"""The QP forms a tradeoff can fly (the condensed and stage-wise ones join later)."""
+DEFAULT_FORMS = ("sparse",)
+"""The QP forms a tradeoff flies unless ``--forms`` says otherwise."""
 REFERENCE_SOLVERS = ("piqp", "clarabel")
 """The exact reference's solver, the first of these installed, at profile ``high``
 (1e-9), as the open-loop replay picks its reference (:mod:`qpbench.measure.replay`):
@@ -115,7 +122,7 @@ class TradeoffSpec:
     safe_set_points: int = DEFAULTS.safe_set_points
     reference: str = REFERENCE_SOLVERS[0]
     on_failure: str = DEFAULTS.on_failure
-    forms: tuple[str, ...] = FORMS
+    forms: tuple[str, ...] = DEFAULT_FORMS
     quick: bool = False
 
     def __post_init__(self) -> None:
@@ -186,6 +193,7 @@ class TradeoffPoint(Point):
     value: float | None = None
     """The rung: a tolerance, a budget, the reference's tolerance, or None (LQR)."""
     form: str = FORMS[0]
+    """The QP form the point's solver sees (also the case's)."""
 
     @property
     def params(self) -> dict[str, Any]:
@@ -196,27 +204,68 @@ class TradeoffPoint(Point):
 def plan_points(spec: TradeoffSpec) -> list[TradeoffPoint]:
     """Every point of the grid, in order.
 
-    The LQR lap first; then, per QP form and constraint form, the reference and each
-    solver's tolerance ladder and budget ladder.
+    The LQR lap first; then per constraint form the reference, and per QP form and
+    constraint form each solver's tolerance ladder and budget ladder (those it has, on the
+    forms it takes).
     """
     lqr = Case("lqr", None, None, None, spec.track, None)
     points = [TradeoffPoint(lqr, spec.track, spec.horizon, spec.safe_set_points, 1,
                             axis="lqr")]
+    reference = own_form(spec.reference, spec.forms)
+    points += [_point(spec, reference, constraints, spec.reference, REFERENCE_PROFILE,
+                      "reference", REFERENCE_TOL) for constraints in spec.constraints]
     for form in spec.forms:
         for constraints in spec.constraints:
-            rungs = [(spec.reference, REFERENCE_PROFILE, "reference", REFERENCE_TOL)]
             for solver in spec.solvers:
-                rungs += [(solver, tolerance_profile(t), "tolerance", t)
-                          for t in spec.tolerances]
-                rungs += [(solver, budget_profile(b), "budget", b) for b in spec.budgets]
-            points += [_point(spec, form, constraints, *rung) for rung in rungs]
+                points += [_point(spec, form, constraints, solver, *rung)
+                           for rung in ladders(spec, solver, form)]
     return list(dict.fromkeys(points))
+
+
+def ladders(spec: TradeoffSpec, solver: str, form: str) -> list[tuple[str, str, float]]:
+    """A solver's rungs on a form, ``(profile, axis, value)``: none on a form it does not take."""
+    cls = backend_class(solver)
+    if form not in cls.capabilities.forms:
+        return []
+    rungs: list[tuple[str, str, float]] = []
+    if TOLERANCE_SETTINGS.get(cls.solver):
+        rungs += [(tolerance_profile(t), "tolerance", t) for t in spec.tolerances]
+    if cls.solver in ITERATION_SETTINGS:
+        rungs += [(budget_profile(b), "budget", b) for b in spec.budgets]
+    return rungs
+
+
+def own_form(solver: str, forms: tuple[str, ...]) -> str:
+    """The form a solver flies the reference on: sparse if it takes it, else one it takes.
+
+    Among ``forms`` first (the grid's), else in :data:`FORMS` order.
+    """
+    takes = backend_class(solver).capabilities.forms
+    for name in ("sparse", *forms, *FORMS):
+        if name in takes:
+            return name
+    raise ConfigError(f"{solver} takes no QP form")  # pragma: no cover - every backend takes one
+
+
+def check_grid(spec: TradeoffSpec) -> None:
+    """Refuse a solver that would fly no point: no form it takes, or no setting to vary."""
+    for solver in spec.solvers:
+        if any(ladders(spec, solver, form) for form in spec.forms):
+            continue
+        cls = backend_class(solver)
+        takes = cls.capabilities.forms
+        if not takes & set(spec.forms):
+            raise UsageError(f"--solvers {solver}: it takes none of the forms "
+                             f"{', '.join(spec.forms)} (it takes {', '.join(sorted(takes))}; "
+                             "see --forms)")
+        raise UsageError(f"--solvers {solver}: it has neither a tolerance nor an iteration "
+                         "limit the ladders could set")
 
 
 def _point(spec: TradeoffSpec, form: str, constraints: str, solver: str, profile: str,
            axis: str, value: float) -> TradeoffPoint:
     """An LMPC point of the grid."""
-    case = Case("lmpc", solver, _mode(solver), profile, spec.track, constraints)
+    case = Case("lmpc", solver, _mode(solver), profile, spec.track, constraints, form)
     return TradeoffPoint(case, spec.track, spec.horizon, spec.safe_set_points, spec.laps,
                          axis=axis, value=value, form=form)
 

@@ -74,11 +74,13 @@ TOLERANCE_SETTINGS: dict[str, dict[str, str]] = {
     "sip": {"eps_abs": ABS, "eps_rel": REL},
 }
 ITERATION_SETTINGS: dict[str, str] = {
-    "clarabel": "max_iter", "cvxopt": "maxiters", "ecos": "max_iters", "osqp": "max_iter",
-    "piqp": "max_iter", "proxqp": "max_iter", "qpalm": "max_iter", "scs": "max_iters",
+    "clarabel": "max_iter", "cvxopt": "maxiters", "daqp": "iter_limit", "ecos": "max_iters",
+    "hpipm": "iter_max", "osqp": "max_iter", "piqp": "max_iter", "proxqp": "max_iter",
+    "qpalm": "max_iter", "qpoases": "nWSR", "scs": "max_iters",
 }
-"""Each solver's cap on iterations per solve (what ``iter=B`` sets); a solver missing here
-has no budget to set (an exact active-set method) and refuses the budget ladder."""
+"""Each solver's cap on iterations per solve (what ``iter=B`` sets; for the active-set
+methods, DAQP and qpOASES, working-set changes); a solver missing here has no budget to
+set and refuses the budget ladder."""
 TOLERANCE_PREFIX, BUDGET_PREFIX = "tol=", "iter="
 MAX_BUDGET = 1_000_000
 """The largest iteration budget: far past any solver's default limit (OSQP's is 4000)."""
