@@ -61,15 +61,34 @@ def known_duals_qp():
 
 
 @pytest.mark.parametrize("mode", ["cold", "hot"])
-@pytest.mark.parametrize("name", BACKENDS)
-def test_multipliers_have_qpbench_sign(name, mode):
+def test_qpoases_multipliers_have_qpbench_sign(mode):
     """y > 0 where an upper bound is active, < 0 at a lower one, rows and boxes alike."""
     qp, z, y = known_duals_qp()
-    backend = make_backend(name, qp, mode=mode, form="condensed")  # a QP of no stages
+    backend = make_backend("qpoases", qp, mode=mode, form="condensed")  # a QP of no stages
     result = backend.solve(to_update(qp, qp.q, qp.l, qp.u, qp.A), None)
     assert result.status is Status.SOLVED
     np.testing.assert_allclose(result.x, z, atol=1e-6)
     np.testing.assert_allclose(result.y, y, atol=1e-6)
+
+
+@pytest.mark.parametrize("mode", ["cold", "hot"])
+def test_hpipm_multipliers_are_the_sparse_problems(short, mode):
+    """HPIPM's stage-wise multipliers, expanded, are PIQP's on the sparse QP (MPC: P > 0, so
+    the optimum is unique), with active bounds of both signs among them."""
+    f, qps = mpc_steps(short, "paper")
+    form = StagewiseForm(f.qp)
+    for step in qps[:2]:
+        update = to_update(f.qp, *step)
+        f.qp.apply(update)
+        result = make_backend("hpipm", form.qp, mode=mode, profile="high",
+                              form="stagewise").solve(form.update(update), None)
+        x, y = form.expand(result.x, result.y)
+        exact = make_backend("piqp", f.qp, profile="high").solve(update, None)
+        assert result.status is Status.SOLVED and exact.status is Status.SOLVED
+        scale = max(1.0, np.abs(exact.y).max())
+        np.testing.assert_allclose(x, exact.x, atol=1e-5 * max(1.0, np.abs(exact.x).max()))
+        np.testing.assert_allclose(y, exact.y, atol=1e-5 * scale)
+        assert (exact.y > 1e-3 * scale).any() and (exact.y < -1e-3 * scale).any()
 
 
 def lmpc_steps(world, name, steps=(60, 700, 1500)):
@@ -113,8 +132,7 @@ def solved_on(backend_name, form, f, qps):
         yield backend, replace(result, x=x, y=y)
 
 
-CASES = [("hpipm", "stagewise", "world"), ("qpoases", "condensed", "short"),
-         ("hpipm", "condensed", "short")]
+CASES = [("hpipm", "stagewise", "world"), ("qpoases", "condensed", "short")]
 
 
 @pytest.mark.parametrize(("name", "form_name", "horizon"), CASES)
@@ -158,7 +176,8 @@ def test_plugin_options_are_checked(world):
 
 def test_profiles_set_hpipm_residual_limits(world):
     qp, _, _ = known_duals_qp()
-    high = make_backend("hpipm", qp, profile="high", form="condensed").solver_settings
+    stagewise = StagewiseForm(world.mpc(ConstraintForm.named("paper")).qp).qp
+    high = make_backend("hpipm", stagewise, profile="high", form="stagewise").solver_settings
     assert {high[k] for k in ("res_g_max", "res_b_max", "res_d_max", "res_m_max")} == {1e-9}
     qpoases = make_backend("qpoases", qp, profile="high", form="condensed")
     assert qpoases.solver_settings == {
@@ -172,6 +191,14 @@ def test_the_sparse_form_is_not_taken(name):
     qp, _, _ = known_duals_qp()
     with pytest.raises(Unsupported, match="does not take the sparse form"):
         make_backend(name, qp)
+
+
+def test_hpipm_takes_the_stagewise_form_only():
+    """The condensed QP would reach HPIPM's OCP solver as one dense stage (its docstring)."""
+    qp, _, _ = known_duals_qp()
+    assert backend_class("hpipm").capabilities.forms == frozenset({"stagewise"})
+    with pytest.raises(Unsupported, match="does not take the condensed form"):
+        make_backend("hpipm", qp, form="condensed")
 
 
 def accepted(name, form, f, qps, mode="hot", settings=None):

@@ -36,19 +36,23 @@ _RETURN = {
 
 
 class HPIPMBackend(CasadiBackend):
-    """HPIPM (CasADi's ``hpipm`` conic plugin) on the stage-wise form, or on one stage.
+    """HPIPM (CasADi's ``hpipm`` conic plugin) on the stage-wise form only.
 
-    A QP without stages (the condensed form, or any other) is posed as a single stage of
-    inputs and general rows, which HPIPM factorises densely.
+    CasADi reaches HPIPM's OCP QP solver, whose speed is the stage structure. A QP without
+    stages would be one stage of inputs and general rows, factorised densely: measured on the
+    condensed form of the safe LMPC laps (3 laps), 143 ms a call median against 8.4 ms
+    stage-wise, and 650 of 2984 solves at its 100 iterations. HPIPM's own dense QP solver,
+    made for that form, is not what CasADi exposes; nobody would hand the OCP solver a
+    condensed QP, so the benchmark does not either.
     """
 
     name: ClassVar[str] = "hpipm"
     solver: ClassVar[str] = "hpipm"
     plugin: ClassVar[str] = "hpipm"
     capabilities: ClassVar[Capabilities] = Capabilities(
-        update=frozenset("qluA"), forms=frozenset({"stagewise", "condensed"}))
-    """Not the sparse form: it would be one dense stage of every variable (5.7 s a solve
-    on the N = 30 LMPC QP, ending at the minimum step length)."""
+        update=frozenset("qluA"), forms=frozenset({"stagewise"}))
+    """Not the sparse form either: one dense stage of every variable (5.7 s a solve on the
+    N = 30 LMPC QP, ending at the minimum step length)."""
     conic_settings: ClassVar[frozenset[str]] = frozenset({"inf"})
     pinned: ClassVar[dict[str, Any]] = {"inf": 1e4, "mode": "robust"}
     """CasADi's stand-in for an infinite bound, and HPIPM's ``robust`` mode, CasADi's
@@ -75,20 +79,17 @@ class HPIPMBackend(CasadiBackend):
                 "ng": list(stages.ng), "hpipm": settings}
 
     def _data(self) -> ConicData:
-        """The stage rows as ``A`` and the bound rows as variable bounds; else one stage."""
-        stages = getattr(self.qp, "stages", None)
-        if stages is None:
-            return super()._data()
+        """The stage rows as ``A`` and the bound rows as variable bounds."""
+        stages = self._stages()
         return ConicData(self.qp, np.arange(stages.m), np.arange(stages.m, self.qp.m),
                          self.qp.bounded)  # type: ignore[attr-defined]
 
     def _stages(self) -> Stages:
-        """The form's stages, or the whole QP as one stage of inputs and general rows."""
+        """The form's stages (a QP without them is refused)."""
         stages = getattr(self.qp, "stages", None)
-        if stages is not None:
-            return stages  # type: ignore[no-any-return]
-        rows = self._conic.general.size
-        return Stages((0, 0), (self.qp.n, 0), (rows, 0))
+        if stages is None:
+            raise Unsupported("hpipm needs the stage-wise form's dimensions")
+        return stages  # type: ignore[no-any-return]
 
     def _status(self, stats: dict[str, Any]) -> tuple[Status, str]:
         code = int(stats.get("return_status", -1))
