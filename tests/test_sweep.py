@@ -195,14 +195,14 @@ def test_a_good_payload_round_trips_through_a_dask_cluster(tmp_path, in_process_
         np.testing.assert_array_equal(dask_traces[key], values)
 
 
-def hostile_point(point, settings):
+def hostile_point(point, settings, on_failure):
     """A Dask worker that returns an object, not JSON bytes."""
     from test_wire import Hostile
 
     return Hostile()
 
 
-def malformed_point(point, settings):
+def malformed_point(point, settings, on_failure):
     """A Dask worker that returns JSON bytes of another shape."""
     return b'{"format": "qpbench-point", "version": 1, "entry": {}, "rows": [], "traces": {}}'
 

@@ -42,19 +42,22 @@ def _world(track: str, horizon: int, safe_set_points: int) -> World:
 
 
 def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: float | None = None,
-              solve_limit_s: float = DEFAULTS.solve_limit_s) -> CaseRun:
+              solve_limit_s: float = DEFAULTS.solve_limit_s,
+              on_failure: str = DEFAULTS.on_failure) -> CaseRun:
     """Fly one point (in a worker); its results entry carries the point's parameters.
 
     With ``timeout_s`` the point runs in its own child process under that wall-clock
     limit, so a solver that crashes takes only its point down (local pool workers can
     have children; Dask's cannot, and Dask itself reports a worker that died), and a
-    step longer than ``solve_limit_s`` gets the point flown again guarded.
+    step longer than ``solve_limit_s`` gets the point flown again guarded. A failed step
+    applies what ``on_failure`` says (a tradeoff's choice; a sweep's is the default).
     """
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
         world = _world(point.track, point.horizon, point.safe_set_points)
-        options = RunOptions(laps=point.laps, settings=settings, solve_limit_s=solve_limit_s)
+        options = RunOptions(laps=point.laps, settings=settings, solve_limit_s=solve_limit_s,
+                             on_failure=on_failure)
         if timeout_s is None:
             run = run_case(world, point.case, options)
         else:
@@ -67,28 +70,30 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: floa
 
 def execute(points: list[Point], settings: dict[str, dict[str, Any]], jobs: int,
             scheduler: str | None, on_done: Any, timeout_s: float = DEFAULTS.case_timeout_s,
-            solve_limit_s: float = DEFAULTS.solve_limit_s) -> None:
+            solve_limit_s: float = DEFAULTS.solve_limit_s,
+            on_failure: str = DEFAULTS.on_failure) -> None:
     """Run every point, handing each finished :class:`CaseRun` to ``on_done``."""
     if scheduler is not None:
-        _on_dask(points, settings, scheduler, on_done)
+        _on_dask(points, settings, scheduler, on_done, on_failure)
         return
     with worker_pool(jobs) as pool:
-        futures = {pool.submit(run_point, p, settings, timeout_s, solve_limit_s): p
+        futures = {pool.submit(run_point, p, settings, timeout_s, solve_limit_s, on_failure): p
                    for p in points}
         for future in as_completed(futures):
             on_done(futures[future], _result(future, futures[future]))
 
 
-def remote_point(point: Point, settings: dict[str, dict[str, Any]]) -> bytes:
+def remote_point(point: Point, settings: dict[str, dict[str, Any]],
+                 on_failure: str = DEFAULTS.on_failure) -> bytes:
     """Fly one point in a Dask worker; its results, or its failure, as JSON bytes."""
     try:
-        return encode_run(run_point(point, settings))
+        return encode_run(run_point(point, settings, on_failure=on_failure))
     except Exception as exc:  # the harness boundary: the client is told, not sent objects
         return encode_failure(exc)
 
 
 def _on_dask(points: list[Point], settings: dict[str, dict[str, Any]], scheduler: str,
-             on_done: Any) -> None:
+             on_done: Any, on_failure: str) -> None:
     try:
         from distributed import Client
         from distributed import as_completed as dask_completed
@@ -100,7 +105,8 @@ def _on_dask(points: list[Point], settings: dict[str, dict[str, Any]], scheduler
     except (OSError, TimeoutError, ValueError) as exc:
         raise QPBenchError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from exc
     with client:
-        futures = {client.submit(remote_point, p, settings, pure=False): p for p in points}
+        futures = {client.submit(remote_point, p, settings, on_failure, pure=False): p
+                   for p in points}
         for future in dask_completed(list(futures)):
             on_done(futures[future], _from_dask(future, futures[future]))
 
