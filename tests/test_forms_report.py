@@ -119,3 +119,15 @@ def test_the_choice_ranks_the_solvers_step_not_its_bare_call():
     assert call_ms(dense, "median") == 1.3 and call_ms(sparse, "median") == 1.0
     assert min([dense, sparse], key=lambda c: call_ms(c, "median")) is sparse
     assert call_ms(entry("piqp", "sparse", 1.0), "median") == 1.0  # a file without step_ms
+
+
+def test_the_figure_of_calls_per_form_is_drawn_where_a_form_other_than_sparse_flew(tmp_path):
+    from qpbench.report.forms_section import calls_by_form, has_forms
+
+    cases = [entry("piqp", "sparse", 2.0), entry("piqp", "condensed", 30.0, 0.5),
+             entry("daqp", "condensed", 0.2, 0.4), entry("daqp", "sparse", 0.0, count=0)]
+    for c in cases:
+        c["solves"]["call_ms"]["p99"] = 3 * c["solves"]["call_ms"]["median"]
+    assert has_forms(cases) and not has_forms([entry("osqp", None, 1.0)])
+    path = calls_by_form(cases, tmp_path / "calls_by_form.png")
+    assert path.read_bytes().startswith(b"\x89PNG")

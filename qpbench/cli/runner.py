@@ -285,6 +285,8 @@ def _case_line(entry: dict[str, Any]) -> str:
     solves = entry["solves"]
     tail = ""
     if solves["count"]:
-        tail = (f"; {solves['count']} solves, {solves['failed']} failed, median "
-                f"{solves['solve_ms']['median']:.2f} ms")
+        step = (solves.get("step_ms") or solves.get("call_ms") or solves["solve_ms"])["median"]
+        form = " (call + form)" if (entry.get("form") or "sparse") != "sparse" else ""
+        tail = (f"; {solves['count']} solves, {solves['failed']} failed, median call{form} "
+                f"{step:.2f} ms")
     return f"{head}; {len(laps)} lap(s), {more}, at most {worst:.3f} m outside the tube{tail}"

@@ -10,11 +10,16 @@ shown apart, as it is measured.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from qpbench.report.choice import call_ms
+from qpbench.report.figures import blank_figure, save_figure
 
 Case = dict[str, Any]
+FORM_ORDER = ("sparse", "condensed", "stagewise")
 
 
 def form_of(case: Case) -> str:
@@ -32,7 +37,8 @@ def _family(case: Case) -> tuple[Any, ...]:
 def _cell(case: Case) -> str:
     if not case["solves"]["count"]:
         return f"- ({case['status']})"
-    median = call_ms(case, "median")
+    bare = (case["solves"].get("call_ms") or {}).get("median")
+    median = call_ms(case, "median") if bare is None else float(bare)
     form = (case["solves"].get("form_ms") or {}).get("median")
     extra = f" + {form:.3f}" if form else ""
     return f"{median:.2f}{extra}"
@@ -44,9 +50,7 @@ def structure_gain_section(cases: list[Case]) -> list[str]:
     for case in cases:
         if case.get("solver"):
             families.setdefault(_family(case), {})[form_of(case)] = case
-    forms = sorted({f for fam in families.values() for f in fam},
-                   key=lambda f: ("sparse", "condensed", "stagewise").index(f)
-                   if f in ("sparse", "condensed", "stagewise") else 3)
+    forms = sorted({f for fam in families.values() for f in fam}, key=_form_rank)
     shown = {k: v for k, v in families.items() if len(v) > 1}
     if not shown:
         return []
@@ -61,3 +65,43 @@ def structure_gain_section(cases: list[Case]) -> list[str]:
         lines.append("| " + " | ".join(str(v or "") for v in family) + " | "
                      + " | ".join(cells) + " |")
     return lines + [""]
+
+
+def _form_rank(form: str) -> int:
+    return FORM_ORDER.index(form) if form in FORM_ORDER else len(FORM_ORDER)
+
+
+def has_forms(cases: list[Case]) -> bool:
+    """Whether any case flew a form other than the sparse one (the figure below is drawn)."""
+    return any(form_of(c) not in ("sparse", "-") for c in cases)
+
+
+def calls_by_form(cases: list[Case], path: Path) -> Path:
+    """Median and p99 of the solver's time a step (call + form) per solver and form.
+
+    A panel per controller and constraint form; bars per case that made solves, sorted by
+    solver then form, on a log scale, with the 50 ms sampling period.
+    """
+    groups: dict[tuple[str, str], list[Case]] = {}
+    for c in cases:
+        if c.get("solver") and c["solves"]["count"]:
+            groups.setdefault((c["controller"], str(c.get("constraints"))), []).append(c)
+    keys = sorted(groups, key=lambda k: (["mpc", "lmpc"].index(k[0])
+                                         if k[0] in ("mpc", "lmpc") else 2, k[1]))
+    fig = blank_figure(7.5, 2.8 * max(1, len(keys)) + 0.6)
+    axes = np.atleast_1d(fig.subplots(max(1, len(keys)), 1, squeeze=False)[:, 0])
+    for ax, key in zip(axes, keys):
+        shown = sorted(groups[key], key=lambda c: (c["solver"], _form_rank(form_of(c))))
+        at = np.arange(len(shown))
+        median = [call_ms(c, "median") for c in shown]
+        p99 = [call_ms(c, "p99") for c in shown]
+        ax.bar(at - 0.2, median, 0.4, label="median", color="tab:blue")
+        ax.bar(at + 0.2, p99, 0.4, label="p99", color="tab:orange")
+        ax.axhline(50.0, color="k", ls=":", lw=1, label="50 ms sampling period")
+        ax.set_xticks(at, [f"{c['solver']}\n{form_of(c)}" for c in shown], fontsize=7)
+        ax.set_yscale("log")
+        ax.set_ylabel("call + form (ms)")
+        ax.set_title(f"{key[0].upper()}, {key[1]} constraints", fontsize=9)
+        ax.grid(alpha=0.3, axis="y", which="both")
+    axes[0].legend(fontsize=7)
+    return save_figure(fig, path)

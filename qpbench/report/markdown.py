@@ -19,7 +19,12 @@ from qpbench.report import evidence_figures, figures, lap_figures
 from qpbench.report.accuracy import accuracy_section
 from qpbench.report.choice import call_ms, recommend, success_rate
 from qpbench.report.evidence import failure_section, harness_section, limitations
-from qpbench.report.forms_section import form_of, structure_gain_section
+from qpbench.report.forms_section import (
+    calls_by_form,
+    form_of,
+    has_forms,
+    structure_gain_section,
+)
 from qpbench.report.inputs import SolveTable, lap_traces, read_replay, read_traces, solve_tables
 from qpbench.report.lap_figures import Flown, solver_colours
 from qpbench.report.openloop import REPLAY_STEMS, openloop_section
@@ -156,6 +161,8 @@ def _evidence_figures(cases: list[dict[str, Any]], shown: list[Flown],
     calls = {c: t.call_ms for c, t in tables.items()}
     if calls:
         drawn["solve_times"] = figures.solve_times(calls, fig_dir / "solve_times.png", colours)
+    if has_forms(cases):
+        drawn["forms"] = calls_by_form(cases, fig_dir / "calls_by_form.png")
     if any(c["controller"] == "lmpc" and c["id"] in tables for c in cases):
         drawn["per_lap"] = evidence_figures.calls_per_lap(cases, tables, colours,
                                                           fig_dir / "calls_per_lap.png")
@@ -253,6 +260,8 @@ _CAPTIONS = {
                  "controller, a line per solver.",
     "speed": "Fig. 4: speed along the track, a panel per controller, a line per solver.",
     "solve_times": "Backend call per step, every case (closed loop: each flies its own laps).",
+    "forms": "The solver's time a step (backend call + the form's work) per solver and QP "
+             "form: median and p99, a panel per controller and constraint form.",
     "per_lap": "Backend call per LMPC lap: median (solid) and p99 (dotted).",
     "along_lap": "Backend call along the lap against path length s (shaded: the arcs).",
     "profile": "Performance profile on the replayed MPC QP sequence (identical QPs for all).",
