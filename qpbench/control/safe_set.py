@@ -97,14 +97,7 @@ class LMPCParameters:
         It ends on safe-set point N (so ``mu = 0``) and is feasible when the drone is where
         the previous lap was, as at a lap's start: the fallback before any solve succeeds.
         """
-        f, ss, s = self.formulation, self.safe_set, self.start
-        z = np.zeros(f.qp.n)
-        f.horizon.x.view(z)[:] = ss.states[s : s + self.N + 1]
-        f.horizon.u.view(z)[:] = ss.inputs[s : s + self.N]
-        end = min(self.N, self.K - 1)
-        f.lam.view(z)[0, end] = 1.0
-        f.terminal_slack.write(z, ss.states[s + self.N] - ss.states[s + end])
-        return z
+        return lap_plan(self.formulation, self.safe_set, self.start, self.N, self.K)
 
     def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write x(t), the K safe-set points from the nearest, their cost and the tube."""
@@ -117,6 +110,21 @@ class LMPCParameters:
 
 SAFE_SET_FROM = ("last", "fastest")
 """Which laps a multi-lap safe set takes: the last ones flown, or the fastest."""
+
+
+def lap_plan(f: LMPCFormulation, ss: SafeSet, s: int, N: int, K: int) -> np.ndarray:
+    """A lap's own N steps from its point ``s`` as a QP solution, ending on its point N.
+
+    The first weight of the window (the lap's) sits on point ``min(N, K - 1)`` of it and the
+    terminal slack takes up the rest, so that ``mu = 0`` when the window reaches point N.
+    """
+    z = np.zeros(f.qp.n)
+    f.horizon.x.view(z)[:] = ss.states[s : s + N + 1]
+    f.horizon.u.view(z)[:] = ss.inputs[s : s + N]
+    end = min(N, K - 1)
+    f.lam.view(z)[0, end] = 1.0
+    f.terminal_slack.write(z, ss.states[s + N] - ss.states[s + end])
+    return z
 
 
 def pick_laps(laps: Sequence[SafeSet], count: int, rule: str = "last") -> list[SafeSet]:
@@ -193,15 +201,8 @@ class MultiLapParameters:
 
     def initial_plan(self) -> np.ndarray:
         """The leading lap's own next N steps, ending on its point N (as one lap's)."""
-        f, lead = self.formulation, self.windows[0]
-        ss, s = lead.safe_set, lead.start
-        z = np.zeros(f.qp.n)
-        f.horizon.x.view(z)[:] = ss.states[s : s + self.N + 1]
-        f.horizon.u.view(z)[:] = ss.inputs[s : s + self.N]
-        end = min(self.N, self.K - 1)
-        f.lam.view(z)[0, end] = 1.0
-        f.terminal_slack.write(z, ss.states[s + self.N] - ss.states[s + end])
-        return z
+        lead = self.windows[0]
+        return lap_plan(self.formulation, lead.safe_set, lead.start, self.N, self.K)
 
     def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write x(t), each lap's K points from its nearest, their cost, the leading tube.
