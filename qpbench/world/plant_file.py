@@ -9,7 +9,6 @@ the key and the rule.
 
 from __future__ import annotations
 
-import math
 import sys
 from importlib import resources
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 from qpbench.errors import ConfigError
 from qpbench.world.drone import DroneModel
 from qpbench.world.plant import PLANTS, NonlinearPlant, PlantParameters
+from qpbench.world.values import finite_number
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -92,12 +92,4 @@ def parse_plant(text: str, label: str = "<text>") -> PlantParameters:
 
 
 def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{where} must be a number, got {type(value).__name__}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise ConfigError(f"{where} is too large ({len(str(value))} digits)") from None
-    if not math.isfinite(number):
-        raise ConfigError(f"{where} must be finite, got {value}")
-    return number
+    return finite_number(value, where, ConfigError)

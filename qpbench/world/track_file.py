@@ -22,6 +22,7 @@ import numpy as np
 from qpbench.errors import TrackError
 from qpbench.world.geometry import closure_gap
 from qpbench.world.track import Segment, Track
+from qpbench.world.values import finite_number
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -127,16 +128,7 @@ def parse_track(data: dict[str, Any], label: str = "<data>") -> Track:
 def _number(table: dict[str, Any], key: str, where: str) -> float:
     if key not in table:
         raise TrackError(f"{where}: missing '{key}'")
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise TrackError(f"{where}: '{key}' must be a number, got {type(value).__name__}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise TrackError(f"{where}: '{key}' is too large ({len(str(value))} digits)") from None
-    if not math.isfinite(number):
-        raise TrackError(f"{where}: '{key}' must be finite, got {value}")
-    return number
+    return finite_number(table[key], f"{where}: '{key}'", TrackError)
 
 
 def _parse_segment(raw: Any, where: str, half_width: float, half_height: float) -> Segment:
