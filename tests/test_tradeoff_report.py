@@ -54,6 +54,9 @@ def test_the_margins_of_a_sufficient_point():
     assert not sufficient(entry("osqp", "tolerance", 0.1, status="failed"), REF, LAPS)
     assert not sufficient(entry("osqp", "tolerance", 0.1, laps=LAPS - 1), REF, LAPS)
     assert not sufficient(entry("osqp", "tolerance", 0.1), None, LAPS)
+    # the paper form's exact laps leave the soft tube: the margin is beyond the reference's
+    assert sufficient(entry("osqp", "tolerance", 0.1, outside=2.0), REF, LAPS, 1.95)
+    assert not sufficient(entry("osqp", "tolerance", 0.1, outside=2.06), REF, LAPS, 1.95)
 
 
 def test_the_answer_holds_from_its_rung_on_not_at_a_lucky_one():

@@ -75,7 +75,9 @@ def _head(doc: dict[str, Any]) -> list[str]:
              f"{info['ran_on']} ({meta['machine']['cpu']}).",
              "", f"Reference: `{ref['solver']}` at profile `{ref['profile']}`: {ref['why']}.",
              "", f"A point is sufficient when its last lap is within {LAP_MARGIN:.0%} of the "
-             f"reference's and no lap goes more than {TUBE_MARGIN_M} m outside the tube; "
+             f"reference's and no lap goes more than {TUBE_MARGIN_M} m farther outside the "
+             "tube than the reference's farthest (0 m in the safe form; the paper form's "
+             "soft tube lets even exact laps out); "
              "the loosest sufficient tolerance is the loosest at which every tighter one is "
              "sufficient too, the smallest sufficient budget likewise."]
     return lines + _notes(doc)

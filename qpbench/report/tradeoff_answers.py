@@ -3,7 +3,7 @@
 A point is *sufficient* when its case ended ``ok`` with every lap flown and completed, its
 last lap within :data:`LAP_MARGIN` of the exact reference's last lap (same constraint
 form; one reference serves every QP form, which pose one problem), and no lap more than
-:data:`TUBE_MARGIN_M` outside the tube. The loosest
+:data:`TUBE_MARGIN_M` farther outside the tube than the reference's farthest. The loosest
 sufficient tolerance is the loosest rung at which that point and every tighter one are
 sufficient; the smallest sufficient budget is the smallest at which that point and every
 larger one are: an answer that holds from there on, not a lucky rung.
@@ -25,7 +25,9 @@ import numpy as np
 LAP_MARGIN = 0.01
 """Largest share by which a sufficient point's last lap may differ from the reference's."""
 TUBE_MARGIN_M = 0.1
-"""Farthest a sufficient point's drone may go outside the tube, in metres."""
+"""Farthest a sufficient point's drone may go outside the tube beyond the reference's own
+largest excursion, in metres (the safe form's reference never leaves the tube, so there it
+is 0.1 m outside; the paper form's exact laps leave it by up to 2 m, by design)."""
 PERIOD_MS = 50.0
 """The sampling period: 20 Hz."""
 
@@ -45,12 +47,18 @@ def excursion(entry: Entry) -> float:
     return max((lap["max_track_violation_m"] for lap in entry["laps"]), default=0.0)
 
 
-def sufficient(entry: Entry, reference: float | None, laps: int) -> bool:
-    """Whether a point keeps the closed loop within the margins of the reference."""
+def sufficient(entry: Entry, reference: float | None, laps: int,
+               reference_outside: float = 0.0) -> bool:
+    """Whether a point keeps the closed loop within the margins of the reference.
+
+    Its last lap within :data:`LAP_MARGIN` of the reference's, and no lap more than
+    :data:`TUBE_MARGIN_M` farther outside the tube than the reference's farthest.
+    """
     lap = last_lap(entry, laps)
     if lap is None or reference is None:
         return False
-    return abs(lap - reference) <= LAP_MARGIN * reference and excursion(entry) <= TUBE_MARGIN_M
+    return (abs(lap - reference) <= LAP_MARGIN * reference
+            and excursion(entry) <= reference_outside + TUBE_MARGIN_M)
 
 
 def call(entry: Entry, key: str) -> float | None:
@@ -119,6 +127,8 @@ class Group:
     reference: float | None
     points: list[Entry]
     laps: int
+    reference_outside: float = 0.0
+    """The reference's farthest excursion outside the tube, in metres."""
 
     def axis(self, name: str) -> list[Entry]:
         """The group's points of one ladder, in ladder order."""
@@ -131,7 +141,8 @@ class Group:
 
     def answer(self, name: str) -> float | None:
         """The loosest sufficient tolerance, or the smallest sufficient budget."""
-        marks = [(e["params"]["value"], sufficient(e, self.reference, self.laps))
+        marks = [(e["params"]["value"],
+                  sufficient(e, self.reference, self.laps, self.reference_outside))
                  for e in self.axis(name)]
         return frontier(marks, strict_small=name == "tolerance")
 
@@ -141,11 +152,12 @@ def groups(doc: dict[str, Any]) -> list[Group]:
     laps = int(doc["meta"]["tradeoff"]["spec"]["laps"])
     cases = [c for c in doc["cases"] if isinstance(c.get("params"), dict)
              and "axis" in c["params"] and (c["solver"] or c["params"]["axis"] == "lqr")]
-    refs = {c["constraints"]: last_lap(c, laps)  # one per constraint form, any QP form
+    refs = {c["constraints"]: c  # one per constraint form, any QP form
             for c in cases if c["params"]["axis"] == "reference"}
     found: dict[tuple[str, str, str], list[Entry]] = {}
     for c in cases:
         if c["params"]["axis"] in ("tolerance", "budget") and c["params"]["value"] is not None:
             found.setdefault((c["solver"], c["constraints"], c["params"]["form"]), []).append(c)
-    return [Group(s, k, f, refs.get(k), pts, laps)
+    return [Group(s, k, f, last_lap(refs.get(k), laps), pts, laps,
+                  excursion(refs[k]) if k in refs else 0.0)
             for (s, k, f), pts in sorted(found.items())]
