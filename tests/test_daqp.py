@@ -1,5 +1,6 @@
 """DAQP natively, on the condensed form: its answers, its modes, its settings."""
 
+import numpy as np
 import pytest
 
 from formulations.condensed import CondensedForm
@@ -75,6 +76,39 @@ def test_the_hot_mode_really_hot_starts(world, controller, tube):
     assert again.setup_ns == 0 and again.update_ns > 0  # updated in place, not set up
     cold = with_form(make_backend("daqp", c.qp, mode="cold", form="condensed"), c)
     assert cold.solve(update, None).iterations == first.iterations
+
+
+def test_a_hot_workspace_that_answered_nan_is_set_up_afresh(world):
+    """A NaN "optimal" answer (as DAQP's broken factorisation once gave, 112 steps in a
+    row) leaves the hot workspace: the next solve sets up anew and solves as a cold one."""
+    f, c, update = condensed_step(world, "lmpc", "safe", step=250)
+    inner = make_backend("daqp", c.qp, mode="hot", form="condensed")
+    backend = with_form(inner, c)
+    assert backend.solve(update, None).status is Status.SOLVED
+
+    class Broken:
+        """The real workspace, its answers made NaN (DAQP's flag and counts kept)."""
+
+        def __init__(self, model):
+            self.model = model
+
+        def __getattr__(self, name):
+            return getattr(self.model, name)
+
+        def solve(self):
+            x, fval, flag, info = self.model.solve()
+            return np.full_like(x, np.nan), fval, flag, info
+
+    model = inner._model = Broken(inner._model)
+    assert not np.isfinite(backend.solve(update, None).x).all()
+    again = backend.solve(update, None)
+    assert inner._model is not model and again.setup_ns > 0
+    cold = with_form(make_backend("daqp", c.qp, mode="cold", form="condensed"), c)
+    want = cold.solve(update, None)
+    assert again.status is Status.SOLVED and again.iterations == want.iterations
+    np.testing.assert_allclose(again.x, want.x, atol=1e-9)
+    healthy = backend.solve(update, None)  # hot again: in place, from the kept working set
+    assert healthy.setup_ns == 0 and healthy.iterations <= 1
 
 
 def test_a_warm_start_from_the_optimum_takes_few_iterations(world):

@@ -22,7 +22,12 @@ Modes: ``cold`` sets up and solves from DAQP's empty working set; ``warm`` sets 
 starts from the hint (its primal point and multipliers pick the starting working set);
 ``hot`` keeps one workspace, ``update``\ s ``f``, ``A`` and the bounds in place, and starts
 from the working set of its previous solve (an active-set solver's hot start: an
-unchanged QP is re-solved in one iteration), not from the harness's hint.
+unchanged QP is re-solved in one iteration), not from the harness's hint. After a solve
+that ends without a finite answer (infeasible, a numerical failure, or NaN or infinite
+values handed back as optimal), the next one sets up a new workspace: in the closed loop
+(safe form, lap 16 of 30) DAQP's hot workspace once answered NaN "optimal" in one
+iteration on 112 steps in a row, until the drone left the tube, because every hot start
+began from the broken factorisation.
 """
 
 from __future__ import annotations
@@ -166,5 +171,9 @@ class DAQPBackend(Backend):
             p, n = self._parts, self.qp.n
             g = p.general.size
             y = p.duals(lam[n + g:], lam[n:n + g], lam[:n], self.qp.m)
+        finite = x_out is not None and y is not None \
+            and bool(np.isfinite(x_out).all() and np.isfinite(y).all())
+        if status in (Status.NUMERICAL, Status.ERROR) or not finite:
+            self._ready = False  # a broken factorisation stays broken: set up afresh next step
         return SolveResult(status, x_out, y, int(info["iterations"]), solve_ns=ns,
                            solver_time_s=float(info["solve_time"]), message=f"exitflag {flag}")
