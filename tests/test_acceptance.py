@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from formulations.qp import LayoutBuilder, PatternBuilder, SparseQP
 from qpbench.cli.main import main
-from qpbench.control.receding import RecedingController
+from qpbench.control.receding import RecedingController, actuator_tolerance
 from qpbench.control.scenario import HORIZON, ConstraintForm, World
 from qpbench.errors import CaseStopped, ConfigError
 from qpbench.measure.acceptance import (
@@ -29,6 +29,7 @@ from qpbench.results.files import ResultsWriter
 from qpbench.run.cases import Case, RunOptions
 from qpbench.run.summary import SOLVES_COLUMNS
 from qpbench.solvers import SolveResult, Status, available, make_backend
+from qpbench.solvers.profiles import DEFAULT_ACCEPT
 from qpbench.world.drone import INPUT_BOUND, N_STATES
 from qpbench.world.track_file import load_track
 
@@ -315,6 +316,37 @@ def test_a_failed_step_applies_what_the_choice_says(world, lmpc, on_failure, cra
         assert not np.array_equal(u, params.formulation.inputs(shifted.x)[0])
     controller.control(xs[2])  # the streak counts failed solves, whatever was applied
     assert controller.records[1].streak == 2 and not controller.records[1].ok
+
+
+def past_the_input_bound(share):
+    """A max_iter answer with its first roll ``share`` of the bound past it."""
+    def craft(r):
+        x = r.x.copy()
+        x[FIRST_INPUT] = INPUT_BOUND[0] * (1 + share)
+        return replace(r, status=Status.MAX_ITER, x=x)
+    return craft
+
+
+@needs_piqp
+@pytest.mark.parametrize(("tolerance", "share", "applied"), [
+    (1e-9, 1e-6, "answer"),  # tighter judging asks more of the solver, not the actuators
+    (1e-9, 2e-3, "shifted"),  # past the default's 1e-3 at any tolerance
+    (1e-3, 5e-4, "answer"),
+    (1e-3, 2e-3, "shifted"),
+    (1e-1, 5e-2, "answer"),  # a looser tolerance lets the inputs pass as far as it does
+    (1e-1, 2e-1, "shifted"),
+])
+def test_a_failed_steps_inputs_are_held_to_the_actuators_standard(world, lmpc, tolerance,
+                                                                  share, applied):
+    params, piqp, good = lmpc
+    assert actuator_tolerance(tolerance) == max(tolerance, DEFAULT_ACCEPT)
+    controller = RecedingController(params, Crafted(piqp, past_the_input_bound(share)),
+                                    tolerance=tolerance)
+    controller._z, controller._y = good._z, good._y
+    controller.control(world.lqr_lap.log.x[1])
+    record = controller.records[0]
+    assert not record.ok and failure_kind(record.reason) == "status max_iter"
+    assert record.applied == applied
 
 
 @needs_piqp

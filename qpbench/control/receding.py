@@ -17,9 +17,10 @@ scale); a solver that returns no duals is judged on its rows alone and its dual 
 is left empty (not credited). What a failed step applies is a stated choice
 (:data:`ON_FAILURE`), as a deployed controller would have it: with ``answer`` (the
 default) the solver's own answer is applied when its status is solved, inaccurate or
-max_iter, the answer is finite and every input it plans holds its bound within the
-tolerance (a deployed controller trusts its solver's iterate, and checks what it sends
-the actuators); anything else, and every failed step with ``shifted``, applies the
+max_iter, the answer is finite and every input it plans holds its bound within
+:func:`actuator_tolerance` (a deployed controller trusts its solver's iterate, and checks
+what it sends the actuators against a standard of its own, not the solver's); anything
+else, and every failed step with ``shifted``, applies the
 shifted previous plan. Without a plan the case stops, unless the parameters know one to
 start from (LMPC: the previous lap itself). The record says which was applied, and
 consecutive failed solves are counted as a streak either way.
@@ -43,10 +44,27 @@ from qpbench.measure.acceptance import FEASIBLE_STATUSES, failure_reason
 from qpbench.measure.record import SolveRecord
 from qpbench.measure.residuals import ResidualChecker, Residuals
 from qpbench.solvers import SolveResult, Status
+from qpbench.solvers.profiles import DEFAULT_ACCEPT
 
 ON_FAILURE = ("answer", "shifted")
 """What a failed step applies: the answer if its inputs hold, else the shifted plan; or
 always the shifted plan."""
+
+
+def actuator_tolerance(tolerance: float) -> float:
+    """How far past their bounds a failed step's planned inputs may be applied, as a share.
+
+    With answers judged at ``tolerance``: the ``default`` profile's share
+    (:data:`~qpbench.solvers.profiles.DEFAULT_ACCEPT`), or ``tolerance`` where looser; a
+    tighter tolerance asks more of the solver, never of the actuators. Held to
+    ``tolerance`` itself, an unconverged iterate at 1e-9 would be refused for inputs 1e-8
+    past a bound that the default accepts, the step flown on the shifted plan, and a
+    tolerance ladder would measure the fallback, not the solver (OSQP's paper-form LMPC at
+    its 4000 iterations on every step: applied at 1e-1 to 1e-3, mostly shifted at 1e-6 and
+    tighter, where the drone left the tube in lap 1 or 2).
+    """
+    return max(tolerance, DEFAULT_ACCEPT)
+
 
 class StepParameters(Protocol):
     """What differs between MPC and LMPC: the per-step values of their QPs."""
@@ -106,6 +124,7 @@ class RecedingController:
         self.formulation = params.formulation
         self.backend = backend
         self.tolerance = backend.accept_tolerance if tolerance is None else tolerance
+        self._actuator_tol = actuator_tolerance(self.tolerance)
         """Relative residual within which the harness accepts a solution."""
         self._hint_first = backend.takes_hint or recorder is not None
         """Whether the hint is made before each solve (else only for a failed one)."""
@@ -170,7 +189,7 @@ class RecedingController:
         self._streak += 1
         if (self.on_failure == "answer" and result.status in FEASIBLE_STATUSES
                 and res is not None and math.isfinite(res.row_violation)
-                and self._inputs.hold(result.x, self.tolerance)):
+                and self._inputs.hold(result.x, self._actuator_tol)):
             self._z, self._y = result.x, result.y
             return "answer"
         hint = self._hint(x, advance) if hint is None else hint
