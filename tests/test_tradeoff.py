@@ -19,6 +19,7 @@ from qpbench.run.tradeoff import (
     parse_tolerances,
     plan_points,
 )
+from qpbench.run.tradeoff_run import planned_rungs
 from qpbench.solvers import Status, available, backend_class, make_backend
 from qpbench.solvers.profiles import (
     ITERATION_SETTINGS,
@@ -242,6 +243,12 @@ def test_the_grid_over_forms_flies_each_solver_on_the_forms_it_takes():
     with pytest.raises(UsageError, match="qpoases: it takes none of the forms sparse"):
         check_grid(TradeoffSpec(("qpoases",), forms=("sparse",)))
     check_grid(spec)
+    # what the report needs to tell a ladder not flown yet from one that does not exist
+    assert planned_rungs(points) == {
+        "piqp/safe/sparse": {"tolerance": 2, "budget": 2},
+        "piqp/safe/condensed": {"tolerance": 2, "budget": 2},
+        "daqp/safe/condensed": {"tolerance": 2, "budget": 2},
+        "qpoases/safe/condensed": {"tolerance": 0, "budget": 2}}
 
 
 def test_a_spec_survives_its_file_and_refuses_a_damaged_one():

@@ -32,11 +32,13 @@ def entry(solver, axis, value, last=REF, outside=0.0, status="ok", laps=LAPS, me
                    "axis": axis, "value": value, "form": "sparse"}}
 
 
-def results(tmp_path, cases, laps=LAPS):
+def results(tmp_path, cases, laps=LAPS, rungs=None, points=None):
     meta = {**metadata(["qpbench", "tradeoff", "--quick"], {}),
             "tradeoff": {"spec": {"laps": laps, "track": "loop", "horizon": 30,
                                   "safe_set_points": 60, "on_failure": "answer"},
-                         "points": len(cases), "ran_on": "2 local worker(s)",
+                         **({} if rungs is None else {"rungs": rungs}),
+                         "points": len(cases) if points is None else points,
+                         "ran_on": "2 local worker(s)",
                          "parallel_load": True,
                          "reference": {"solver": "clarabel", "profile": "high", "why": "w"}}}
     writer = ResultsWriter(tmp_path, meta, SOLVES_COLUMNS)
@@ -91,13 +93,35 @@ def test_the_answer_table(tmp_path):
              entry("piqp", "tolerance", 0.1, outside=0.5), entry("piqp", "budget", 5,
                                                                    status="failed"),
              entry("piqp", "tolerance", 0.1, constraints="paper"),
-             entry("piqp", "budget", 5, constraints="paper")]
+             entry("piqp", "budget", 5, constraints="paper"),
+             entry("clarabel", "reference", 1e-9, constraints="paper", status="failed")]
     doc = json.loads((results(tmp_path, cases) / "results.json").read_text())
     rows = answer_table(groups(doc))[4:-1]
     assert rows == [
         "| osqp | safe | sparse | 40.00 | 0.001 | 3.00 / 7.50 | 50 | 2.00 / 5.00 |",
         "| piqp | paper | sparse | failed | none sufficient | - | none sufficient | - |",
         "| piqp | safe | sparse | 40.00 | none sufficient | - | none sufficient | - |"]
+
+
+def test_a_ladder_not_all_flown_has_no_answer_yet(tmp_path):
+    """An unfinished grid says how far each ladder got; a ladder a solver does not have
+    (qpOASES's tolerances) is said so, not 'none sufficient'; a group none of whose
+    points has finished is listed, and a reference not flown yet is not called failed."""
+    rungs = {"osqp/safe/sparse": {"tolerance": 3, "budget": 2},
+             "qpoases/safe/condensed": {"tolerance": 0, "budget": 1},
+             "piqp/paper/sparse": {"tolerance": 1, "budget": 1}}
+    cases = [entry("clarabel", "reference", 1e-9),
+             entry("osqp", "tolerance", 0.1), entry("osqp", "tolerance", 0.01),
+             entry("osqp", "budget", 5, last=REF * 1.5), entry("osqp", "budget", 50)]
+    qpoases = entry("qpoases", "budget", 20)
+    qpoases["params"]["form"] = "condensed"
+    out = results(tmp_path, [*cases, qpoases], rungs=rungs, points=9)
+    rows = answer_table(groups(json.loads((out / "results.json").read_text())))[4:-1]
+    assert rows == [
+        "| osqp | safe | sparse | 40.00 | 2 of 3 rungs flown | - | 50 | 2.00 / 5.00 |",
+        "| piqp | paper | sparse | not flown | 0 of 1 rungs flown | - | 0 of 1 rungs flown | - |",
+        "| qpoases | safe | condensed | 40.00 | no such ladder | - | 20 | 2.00 / 5.00 |"]
+    assert "6 of 9 points finished" in write_tradeoff_report(out).read_text()
 
 
 def test_the_report_and_its_figures_from_the_files(tmp_path):

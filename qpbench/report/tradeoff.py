@@ -118,11 +118,15 @@ def answer_table(gs: list[Group]) -> list[str]:
              "loosest sufficient tolerance | median / p99 ms | smallest sufficient budget | "
              "median / p99 ms |", "|---|---|---|---|---|---|---|---|"]
     for g in gs:
-        tol, budget = g.answer("tolerance"), g.answer("budget")
-        ref = "failed" if g.reference is None else f"{g.reference:.2f}"
+        ref = ("failed" if g.reference_flown else "not flown") if g.reference is None \
+            else f"{g.reference:.2f}"
+        cells = []
+        for axis in ("tolerance", "budget"):
+            why = g.unanswered(axis)
+            rung = None if why else g.answer(axis)
+            cells += [why or _rung(rung, axis), "-" if why else _cost(g.at(axis, rung))]
         lines.append(f"| {g.solver} | {g.constraints} | {g.form} | {ref} | "
-                     f"{_rung(tol, 'tolerance')} | {_cost(g.at('tolerance', tol))} | "
-                     f"{_rung(budget, 'budget')} | {_cost(g.at('budget', budget))} |")
+                     + " | ".join(cells) + " |")
     return lines + [""]
 
 

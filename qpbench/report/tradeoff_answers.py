@@ -129,6 +129,11 @@ class Group:
     laps: int
     reference_outside: float = 0.0
     """The reference's farthest excursion outside the tube, in metres."""
+    reference_flown: bool = True
+    """Whether the reference's point is in the files (a reference flown may have failed)."""
+    planned: dict[str, int] | None = None
+    """The rungs the grid flies on each ladder (0: the solver has no such ladder); None in
+    files that do not say."""
 
     def axis(self, name: str) -> list[Entry]:
         """The group's points of one ladder, in ladder order."""
@@ -138,6 +143,16 @@ class Group:
     def at(self, name: str, rung: float | None) -> Entry | None:
         """The point of ladder ``name`` at ``rung``."""
         return next((e for e in self.axis(name) if e["params"]["value"] == rung), None)
+
+    def unanswered(self, name: str) -> str | None:
+        """Why ladder ``name`` has no answer yet (not flown, or not all its rungs), else None."""
+        want = None if self.planned is None else self.planned.get(name)
+        have = len(self.axis(name))
+        if want == 0:
+            return "no such ladder"
+        if want is not None and have < want:
+            return f"{have} of {want} rungs flown"
+        return None
 
     def answer(self, name: str) -> float | None:
         """The loosest sufficient tolerance, or the smallest sufficient budget."""
@@ -154,10 +169,28 @@ def groups(doc: dict[str, Any]) -> list[Group]:
              and "axis" in c["params"] and (c["solver"] or c["params"]["axis"] == "lqr")]
     refs = {c["constraints"]: c  # one per constraint form, any QP form
             for c in cases if c["params"]["axis"] == "reference"}
-    found: dict[tuple[str, str, str], list[Entry]] = {}
+    rungs = doc["meta"]["tradeoff"].get("rungs")
+    planned = _planned(rungs)
+    found: dict[tuple[str, str, str], list[Entry]] = {key: [] for key in planned or {}}
     for c in cases:
         if c["params"]["axis"] in ("tolerance", "budget") and c["params"]["value"] is not None:
             found.setdefault((c["solver"], c["constraints"], c["params"]["form"]), []).append(c)
     return [Group(s, k, f, last_lap(refs.get(k), laps), pts, laps,
-                  excursion(refs[k]) if k in refs else 0.0)
+                  excursion(refs[k]) if k in refs else 0.0, k in refs,
+                  None if planned is None else planned.get((s, k, f)))
             for (s, k, f), pts in sorted(found.items())]
+
+
+def _planned(rungs: Any) -> dict[tuple[str, str, str], dict[str, int]] | None:
+    """The grid's rungs per group, from ``meta.tradeoff.rungs``; None where absent or odd."""
+    if not isinstance(rungs, dict):
+        return None
+    planned = {}
+    for key, counts in rungs.items():
+        parts = key.split("/") if isinstance(key, str) else []
+        if len(parts) != 3 or not isinstance(counts, dict) or not all(
+                isinstance(counts.get(a), int) and not isinstance(counts.get(a), bool)
+                and counts[a] >= 0 for a in ("tolerance", "budget")):
+            return None
+        planned[(parts[0], parts[1], parts[2])] = {a: counts[a] for a in ("tolerance", "budget")}
+    return planned

@@ -73,6 +73,7 @@ def tradeoff_command(spec: TradeoffSpec, out: Path, argv: list[str], how: Execut
     solvers = sorted({p.case.solver for p in points if p.case.solver})
     versions = {name: backend_class(name).version() for name in solvers}
     writer = _writer(spec, out, argv, how, versions, len(points), resume)
+    writer.meta["tradeoff"].setdefault("rungs", planned_rungs(points))  # files before it lack it
     todo = [p for p in points if p.id not in writer.finished]
     for point in points:
         if point.id in writer.finished:
@@ -109,6 +110,21 @@ def _writer(spec: TradeoffSpec, out: Path, argv: list[str], how: Execution,
     writer = ResultsWriter(out, meta, SOLVES_COLUMNS)
     writer.save()
     return writer
+
+
+def planned_rungs(points: list[TradeoffPoint]) -> dict[str, dict[str, int]]:
+    """How many rungs of each ladder the grid flies, per ``solver/constraints/form``.
+
+    A ladder a solver does not have (qpOASES's tolerances) counts 0, so that the report
+    tells a ladder not flown yet from one that does not exist.
+    """
+    rungs: dict[str, dict[str, int]] = {}
+    for p in points:
+        if p.axis in ("tolerance", "budget") and p.case.solver:
+            key = f"{p.case.solver}/{p.case.constraints}/{p.form}"
+            counts = rungs.setdefault(key, {"tolerance": 0, "budget": 0})
+            counts[p.axis] += 1
+    return rungs
 
 
 def _where(how: Execution) -> str:
