@@ -124,8 +124,8 @@ class RecedingController:
         self.formulation = params.formulation
         self.backend = backend
         self.tolerance = backend.accept_tolerance if tolerance is None else tolerance
-        self._actuator_tol = actuator_tolerance(self.tolerance)
         """Relative residual within which the harness accepts a solution."""
+        self._actuator_tol = actuator_tolerance(self.tolerance)
         self._hint_first = backend.takes_hint or recorder is not None
         """Whether the hint is made before each solve (else only for a failed one)."""
         self.checker = ResidualChecker(self.formulation.qp, self.formulation.step_cost)
