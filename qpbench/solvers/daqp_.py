@@ -110,8 +110,7 @@ class DAQPBackend(Backend):
         self._sense[n + g:] = EQUALITY
         self._rows = np.concatenate([p.general, p.eq])
         self._A = np.ascontiguousarray(DenseParts.dense_A(self.qp)[self._rows])
-        changing = np.unique(np.asarray(self.qp.A_changing) % max(self.qp.m, 1))
-        self._changing = np.flatnonzero(np.isin(self._rows, changing))
+        self._changing = p.changing_among(self._rows)  # DAQP's rows a step changes, and A's
         size = n + g + p.eq.size
         self._upper, self._lower = np.full(size, np.inf), np.full(size, -np.inf)
         self._f = np.zeros(n)
@@ -119,8 +118,8 @@ class DAQPBackend(Backend):
     def _refresh(self) -> None:
         """The QP's current values in DAQP's arrays, in place."""
         qp, p, n = self.qp, self._parts, self.qp.n
-        rows = self._rows[self._changing]
-        self._A[self._changing] = DenseParts.dense_A(qp)[rows]
+        local, rows = self._changing
+        self._A[local] = DenseParts.dense_A(qp)[rows]
         self._upper[p.box_vars] = qp.u[p.box]
         self._lower[p.box_vars] = qp.l[p.box]
         np.take(qp.u, self._rows, out=self._upper[n:])

@@ -156,13 +156,19 @@ class DenseParts:
         self.P = np.asfortranarray(P + np.triu(P, 1).T)
         self.A_eq = np.asfortranarray(A[self.eq])
         self.G = np.asfortranarray(A[self.general])
-        changing = np.unique(np.asarray(qp.A_changing) % max(m, 1))
-        self._eq_changing = _local(self.eq, changing)
-        self._g_changing = _local(self.general, changing)
+        self.changing_rows = np.unique(np.asarray(qp.A_changing) % max(m, 1))
+        """The rows of ``A`` a step changes (the others are constant)."""
+        self._eq_changing = self.changing_among(self.eq)
+        self._g_changing = self.changing_among(self.general)
         self.b, self.h_l, self.h_u = (np.zeros(self.eq.size), np.zeros(self.general.size),
                                       np.zeros(self.general.size))
         self.x_l, self.x_u = np.full(n, -np.inf), np.full(n, np.inf)
         self.refresh(qp)
+
+    def changing_among(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which of ``rows`` a step changes: their places among ``rows``, and the rows."""
+        local = np.flatnonzero(np.isin(rows, self.changing_rows))
+        return local, rows[local]
 
     @staticmethod
     def dense_A(qp: SparseQP) -> np.ndarray:
@@ -198,9 +204,3 @@ class DenseParts:
         except np.linalg.LinAlgError:
             return False
         return True
-
-
-def _local(rows: np.ndarray, changing: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Which of ``rows`` change (their places among ``rows``) and their rows."""
-    local = np.flatnonzero(np.isin(rows, changing))
-    return local, rows[local]
