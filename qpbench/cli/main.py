@@ -18,7 +18,7 @@ from qpbench.cli.optimal import optimal_command
 from qpbench.cli.parser import SUBCOMMANDS, build_parser
 from qpbench.cli.runner import run_command
 from qpbench.cli.signals import interrupted, sigterm_as_interrupt
-from qpbench.cli.tradeoff import tradeoff
+from qpbench.cli.tradeoff import merge, tradeoff
 from qpbench.errors import QPBenchError, UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
@@ -70,6 +70,8 @@ def _dispatch(args: argparse.Namespace, argv: list[str]) -> int:
         return _replay(args, argv)
     if args.command == "tradeoff":
         return tradeoff(args, argv)
+    if args.command == "merge":
+        return merge(args, argv)
     if args.command == "optimal":
         return optimal_command(args, argv)
     return run_command(args, argv)

@@ -19,7 +19,7 @@ from qpbench import __version__
 from qpbench.cli import optimal
 from qpbench.cli import options as opt
 from qpbench.cli.texts import DESCRIPTION, EPILOG, RUN_DESCRIPTION, RUN_EPILOG
-from qpbench.cli.tradeoff import add_tradeoff
+from qpbench.cli.tradeoff import add_merge, add_tradeoff
 from qpbench.control.safe_set import SAFE_SET_FROM
 from qpbench.report.history import METRICS
 from qpbench.report.timing_check import DEFAULT_LIMIT as TIMING_LIMIT
@@ -28,7 +28,7 @@ from qpbench.solvers import MODES, PROFILES
 from qpbench.world.sim import LapLimits
 
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "history", "track",
-               "sweep", "tradeoff", "optimal")
+               "sweep", "tradeoff", "merge", "optimal")
 """The subcommands; any other first argument is an option of ``run``, the default."""
 MAX_HORIZON = 1000
 """The longest horizon: 50 s ahead (the paper's is 30 steps, 1.5 s); far longer ones
@@ -80,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
                 _add_compare, _add_history, _add_export, optimal.add_parser):
         add(sub)
     add_tradeoff(sub, _jobs())
+    add_merge(sub)
     return parser
 
 

@@ -1,5 +1,8 @@
 """``qpbench tradeoff``: its options, and the command over :mod:`qpbench.run.tradeoff_run`.
 
+``qpbench merge RUN RUN... --out DIR`` makes one map of tradeoffs flown in parts
+(:mod:`qpbench.run.tradeoff_merge`).
+
 ``--quick`` is the preset CI runs (:data:`qpbench.run.tradeoff.QUICK`): each of its values
 applies unless the option is given. ``--resume DIR`` goes on with the grid stored in DIR
 and takes no grid option (where the points fly, ``--jobs`` and ``--scheduler``, may change).
@@ -31,6 +34,7 @@ from qpbench.run.tradeoff import (
     parse_tolerances,
     reference_solver,
 )
+from qpbench.run.tradeoff_merge import merge_tradeoffs
 from qpbench.run.tradeoff_run import Execution, stored_spec, tradeoff_command
 from qpbench.world.track_file import load_track
 
@@ -91,6 +95,38 @@ def _add_execution(tr: argparse.ArgumentParser, jobs: Any) -> None:
     tr.add_argument("--solve-timeout", type=opt.timeout_s, default=DEFAULTS.solve_limit_s,
                     metavar="S", help="a step longer than S seconds gets its point flown "
                                       "again with guarded solves")
+
+
+def add_merge(sub: Any) -> None:
+    """``qpbench merge``."""
+    mg = sub.add_parser("merge", help="one tradeoff map from maps flown in parts")
+    mg.add_argument("parts", nargs="+", type=Path, metavar="RUN",
+                    help="tradeoff directories (two or more) of one track, laps, reference "
+                         "and machine")
+    mg.add_argument("--out", type=Path, required=True, help="the merged map's directory")
+    mg.add_argument("--overwrite", action="store_true", help="replace results in --out")
+
+
+def merge(args: argparse.Namespace, argv: list[str]) -> int:
+    """``qpbench merge``: write the united map and its report."""
+    parts: list[Path] = args.parts
+    if len(parts) < 2:
+        raise UsageError("merge needs two tradeoff directories or more")
+    seen = [p.resolve() for p in parts]
+    twice = next((p for i, p in enumerate(parts) if seen[i] in seen[:i]), None)
+    if twice is not None:
+        raise UsageError(f"merge: '{twice}' is given twice")
+    if args.out.resolve() in seen:
+        raise UsageError(f"merge: --out '{args.out}' is one of the parts; name a new directory")
+    with claim(args.out):
+        check_dir_target(args.out / "figures", "the report's figures directory")
+        check_fresh(args.out, args.overwrite, ())
+        writer = merge_tradeoffs(parts, args.out, argv)
+        info = writer.meta["tradeoff"]
+        print(f"merged {len(writer.cases)} of the united grid's {info['points']} points into "
+              f"{writer.results_path} (tables: {info['tables']})")
+        print(f"report: {write_tradeoff_report(args.out)}")
+    return 0
 
 
 def tradeoff(args: argparse.Namespace, argv: list[str]) -> int:

@@ -26,15 +26,21 @@ from qpbench.report.tradeoff_answers import (
     last_lap,
 )
 from qpbench.results.files import atomic_write, load_results
-from qpbench.results.schema import Bool, Num, Obj, SchemaError, Str, check
+from qpbench.results.schema import Bool, ListOf, Num, Obj, SchemaError, Str, check
 
 _WHOLE = Num(whole=True, minimum=1)
+_POINTS = Num(whole=True, minimum=0)
 TRADEOFF = Obj({"spec": Obj({"laps": _WHOLE, "track": Str(), "horizon": _WHOLE,
                              "safe_set_points": _WHOLE, "on_failure": Str()}),
-                "points": Num(whole=True, minimum=0), "ran_on": Str(),
+                "points": _POINTS, "ran_on": Str(),
                 "parallel_load": Bool(),
-                "reference": Obj({"solver": Str(), "profile": Str(), "why": Str()})})
-"""What the report reads of the metadata's ``tradeoff`` entry."""
+                "reference": Obj({"solver": Str(), "profile": Str(), "why": Str()})},
+               {"tables": Str(),
+                "parts": ListOf(Obj({"command": ListOf(Str()), "points": _POINTS,
+                                     "qpbench_commit": Str(null=True),
+                                     "start_time": Str(null=True), "ran_on": Str(null=True)}))})
+"""What the report reads of the metadata's ``tradeoff`` entry (``parts`` and ``tables``: a
+merged map's, :mod:`qpbench.run.tradeoff_merge`)."""
 POINT = Obj({"axis": Str(), "value": Num(null=True), "form": Str()})
 """What the report reads of a point's ``params`` beyond the sweep's."""
 
@@ -90,10 +96,25 @@ def _notes(doc: dict[str, Any]) -> list[str]:
     if lqr is not None:
         lines += ["", "LQR lap (every point's first safe set): "
                   f"{lqr['laps'][0]['lap_time_s']:.2f} s."]
+    lines += _parts(doc["meta"]["tradeoff"])
     if doc["meta"]["tradeoff"]["parallel_load"]:
         lines += ["", "**Measured under parallel load**: points ran side by side, so call "
                   "times are not those of a quiet machine; compare them with each other."]
     return lines + [""]
+
+
+def _parts(info: dict[str, Any]) -> list[str]:
+    """A merged map's parts: each one's command, commit, start and points given."""
+    if "parts" not in info:
+        return []
+    lines = ["", f"Merged from {len(info['parts'])} runs (`qpbench merge`; tables: "
+             f"{info.get('tables', 'unknown')}):", ""]
+    for part in info["parts"]:
+        commit = (part["qpbench_commit"] or "unknown")[:7]
+        lines.append(f"- `{' '.join(part['command'])}`: commit {commit}, begun "
+                     f"{part['start_time'] or 'at an unknown time'} on "
+                     f"{part['ran_on'] or 'unknown workers'}, {part['points']} point(s) kept")
+    return lines
 
 
 def _rung(value: float | None, axis: str) -> str:
@@ -136,7 +157,9 @@ def twenty_hertz(g: Group) -> str:
     fits = None if cost is None else cost.affordable()
     form = "" if g.form == "sparse" else f", {g.form}"
     head = f"At 20 Hz on this CPU, {g.solver} ({g.constraints}{form})"
-    if cost is None or fits is None:
+    if cost is None:
+        return f"{head}: no point flown yet with iterations and call times to fit."
+    if fits is None:
         return f"{head}: no iteration fits in {PERIOD_MS:g} ms at the measured cost."
     within = [e for e in g.axis("budget") if e["params"]["value"] <= fits]
     rate = f"{cost.per_iteration_ms:.3f} ms per iteration + {cost.fixed_ms:.2f} ms per call"

@@ -16,6 +16,7 @@ import json
 import os
 import platform
 import sys
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -108,18 +109,10 @@ class ResultsWriter:
         """A writer that goes on with the run in ``out``, keeping every finished case."""
         doc = load_results(out)
         writer = cls(out, doc["meta"], columns)
-        rows = _upgraded(_table(lambda path: list(read_csv(path)), out / "solves.csv", out),
-                         columns)
-        traces = _table(read_npz, out / "laps.npz", out)
-        if not rows or tuple(rows[0]) != writer.columns:
-            raise ResultsError(f"cannot resume '{out}': solves.csv has other columns")
-        short = next((i for i, row in enumerate(rows) if len(row) != len(columns)), None)
-        if short is not None:
-            raise ResultsError(f"cannot resume '{out}': row {short + 1} of solves.csv has "
-                               f"{len(rows[short])} fields, not {len(columns)}")
+        rows, traces = read_tables(out, columns, f"cannot resume '{out}'")
         kept = {c["id"] for c in doc["cases"]}
         writer.cases = list(doc["cases"])
-        csv.writer(writer._csv).writerows(r for r in rows[1:] if r and r[0] in kept)
+        csv.writer(writer._csv).writerows(r for r in rows if r and r[0] in kept)
         writer._traces = {k: v for k, v in traces.items() if k.rsplit("/", 2)[0] in kept}
         return writer
 
@@ -135,11 +128,15 @@ class ResultsWriter:
 
     def add(self, case: dict[str, Any], rows: list[tuple], traces: dict[str, np.ndarray]) -> None:
         """Add a finished case with its per-solve rows and lap traces, and save all."""
-        self.cases.append(case)
-        writer = csv.writer(self._csv)
-        writer.writerows(rows)
-        self._traces.update(traces)
+        self.extend([case], rows, traces)
         self.save()
+
+    def extend(self, cases: list[dict[str, Any]], rows: Iterable[Sequence[Any]],
+               traces: dict[str, np.ndarray]) -> None:
+        """Add finished cases with their rows and traces, leaving the files to :meth:`save`."""
+        self.cases.extend(cases)
+        csv.writer(self._csv).writerows(rows)
+        self._traces.update(traces)
 
     def save(self) -> None:
         """Write every file anew (atomically)."""
@@ -152,13 +149,30 @@ class ResultsWriter:
         atomic_write(self.results_path, text.encode())
 
 
-def _table(read: Any, path: Path, out: Path) -> Any:
-    """``read(path)``, or why the run in ``out`` cannot be resumed."""
+def read_tables(out: Path, columns: tuple[str, ...],
+                head: str) -> tuple[list[list[str]], dict[str, np.ndarray]]:
+    """The rows of ``out/solves.csv`` (header checked, then left out) and ``out/laps.npz``.
+
+    ``head`` begins each error's line (``cannot resume 'DIR'``).
+    """
+    rows = _upgraded(_table(lambda path: list(read_csv(path)), out / "solves.csv", head),
+                     columns)
+    traces = _table(read_npz, out / "laps.npz", head)
+    if not rows or tuple(rows[0]) != columns:
+        raise ResultsError(f"{head}: solves.csv has other columns")
+    short = next((i for i, row in enumerate(rows) if len(row) != len(columns)), None)
+    if short is not None:
+        raise ResultsError(f"{head}: row {short + 1} of solves.csv has {len(rows[short])} "
+                           f"fields, not {len(columns)}")
+    return rows[1:], traces
+
+
+def _table(read: Any, path: Path, head: str) -> Any:
+    """``read(path)``, or why not, after ``head``."""
     try:
         return read(path)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot resume '{out}': {path.name} is unreadable ({why(exc)})") \
-            from exc
+        raise ResultsError(f"{head}: {path.name} is unreadable ({why(exc)})") from exc
 
 
 def json_default(value: Any) -> Any:
