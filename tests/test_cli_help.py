@@ -35,7 +35,8 @@ def test_the_run_help_explains_modes_profiles_and_constraint_forms(capsys):
 
 
 POSITIONAL = {"replay": ["t.npz"], "export": ["t.npz", "--out", "q.npz"], "report": ["d"],
-              "compare": ["a", "b"], "history": ["a"], "track": ["loop"], "sweep": ["s.toml"]}
+              "compare": ["a", "b"], "history": ["a"], "track": ["loop"], "sweep": ["s.toml"],
+              "merge": ["a", "b", "--out", "m"]}
 """Each subcommand's required arguments, so that the unknown option is the only fault."""
 
 
