@@ -41,8 +41,9 @@ from qpbench.cli.main import main
 from qpbench.measure.trace_check import META as TRACE_META
 from qpbench.report import figures
 from qpbench.report.inputs import ENTRY_OK, REPLAY
+from qpbench.report.tradeoff import TRADEOFF
 from qpbench.results.schema import RESULTS, Obj
-from qpbench.run import sweep, sweep_file
+from qpbench.run import sweep, sweep_file, tradeoff_run
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -256,3 +257,44 @@ def test_sweep_file(capsys, no_flying, data):
         path = Path(tmp) / "sweep.toml"
         path.write_bytes(toml_bytes(data, SWEEP, SWEEP_KEYS))
         run(capsys, ["sweep", str(path), "--out", str(Path(tmp) / "out")])
+
+
+@pytest.fixture(scope="module")
+def tradeoff_parts(tmp_path_factory):
+    """Two hand-made tradeoff directories of one world (test_tradeoff_merge's), as bytes."""
+    from test_tradeoff_merge import part, spec_of
+
+    base = tmp_path_factory.mktemp("tradeoff")
+    dirs = [part(base / "a", spec_of()), part(base / "b", spec_of(budgets=(10,)))]
+    return {d.name: {f.name: f.read_bytes() for f in d.iterdir()} for d in dirs}
+
+
+TRADEOFF_KEYS = RESULTS_KEYS | spec_keys(TRADEOFF) | {
+    "solvers", "tolerances", "budgets", "constraints", "forms", "reference", "quick",
+    "settings", "rungs", "axis", "value", "form", "params"}
+
+
+@FUZZ
+@given(data=st.data())
+def test_tradeoff_files(capsys, monkeypatch, tradeoff_parts, data):
+    """A tradeoff's files damaged: its report, its resume and a merge with a sound part."""
+    pytest.importorskip("piqp")
+    monkeypatch.setattr(tradeoff_run, "execute", planned)
+    name = data.draw(st.sampled_from(["results.json", "solves.csv", "laps.npz"]))
+    raw = tradeoff_parts["b"][name]
+    if name == "results.json":
+        mutated = json_bytes(data, raw, TRADEOFF_KEYS)
+    elif name == "solves.csv":
+        mutated = mutate_csv(data, raw) if data.draw(st.booleans()) else mutate_bytes(data, raw)
+    else:
+        mutated = mutate_npz(data, raw)
+    with tempfile.TemporaryDirectory(prefix="qpbench-fuzz-") as tmp:
+        for part, files in tradeoff_parts.items():
+            (Path(tmp) / part).mkdir()
+            for file, content in files.items():
+                (Path(tmp) / part / file).write_bytes(content)
+        (Path(tmp) / "b" / name).write_bytes(mutated)
+        a, b = str(Path(tmp) / "a"), str(Path(tmp) / "b")
+        run(capsys, ["merge", a, b, "--out", str(Path(tmp) / "m")])
+        run(capsys, ["report", b])
+        run(capsys, ["tradeoff", "--resume", b])
