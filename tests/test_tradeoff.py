@@ -193,6 +193,11 @@ def test_bad_ladder_strings_exit_2_through_the_command(capsys, data):
     (["tradeoff", "--solvers", "osqp", "--set", "osqp.max_iter=10"], "ladders set it"),
     (["tradeoff", "--solvers", "osqp", "--set", "osqp.eps_abs=0.1"], "ladders set it"),
     (["tradeoff", "--solvers", "osqp", "--laps", "0"], "at least 1"),
+    (["tradeoff", "--solvers", "osqp", "--ladders", "time"], "unknown ladder 'time'"),
+    (["tradeoff", "--solvers", "osqp", "--ladders", ","], "--ladders needs at least one"),
+    (["tradeoff", "--solvers", "qpoases", "--forms", "condensed", "--ladders", "tolerance"],
+     "qpoases: it has no tolerance the ladders could set (see --ladders)"),
+    (["tradeoff", "--resume", "somewhere", "--ladders", "budget"], "takes no grid option"),
     (["tradeoff", "--resume", "somewhere", "--laps", "3"], "takes no grid option"),
     (["tradeoff", "--resume", "somewhere", "--out", "elsewhere"], "--out"),
     (["tradeoff", "--resume", "."], "cannot read results"),
@@ -251,11 +256,24 @@ def test_the_grid_over_forms_flies_each_solver_on_the_forms_it_takes():
         "qpoases/safe/condensed": {"tolerance": 0, "budget": 2}}
 
 
+def test_a_grid_of_one_ladder_flies_that_ladder_only():
+    both = TradeoffSpec(("piqp", "qpoases"), (0.1, 1e-6), (5, 50), ("safe",), "loop", 2,
+                        forms=("condensed",))
+    parts = [plan_points(TradeoffSpec(**{**both.__dict__, "ladders": (name,)}))
+             for name in ("tolerance", "budget")]
+    axes = [{p.params["axis"] for p in points[1:]} for points in parts]
+    assert axes == [{"reference", "tolerance"}, {"reference", "budget"}]
+    assert {p.id for points in parts for p in points} == {p.id for p in plan_points(both)}
+    assert planned_rungs(parts[0])["piqp/safe/condensed"] == {"tolerance": 2, "budget": 0}
+    with pytest.raises(ConfigError, match="unknown ladder"):
+        TradeoffSpec(("piqp",), ladders=("time",))
+
+
 def test_a_spec_survives_its_file_and_refuses_a_damaged_one():
     spec = TradeoffSpec(("osqp",), (0.1,), (5,), ("paper", "safe"), "loop", 2)
     assert TradeoffSpec.from_data(spec.as_data(), "f") == spec
     for damage in ({"tolerances": [0.0]}, {"budgets": []}, {"laps": True}, {"colour": 1},
-                   {"forms": ["dense"]}, {"on_failure": "pray"}):
+                   {"forms": ["dense"]}, {"on_failure": "pray"}, {"ladders": []}):
         with pytest.raises(ConfigError, match="no readable tradeoff grid"):
             TradeoffSpec.from_data({**spec.as_data(), **damage}, "f")
 

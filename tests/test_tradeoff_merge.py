@@ -104,6 +104,15 @@ def test_two_parts_make_the_map_of_their_united_grid(tmp_path):
     assert all(kept[c["id"]] == c for c in first)
 
 
+def test_one_ladder_per_part_merges_to_both(tmp_path):
+    a = part(tmp_path / "a", TradeoffSpec(**{**spec_of().__dict__, "ladders": ("tolerance",)}))
+    b = part(tmp_path / "b", TradeoffSpec(**{**spec_of().__dict__, "ladders": ("budget",)}))
+    merge_tradeoffs([b, a], tmp_path / "m", ["merge"])
+    doc = load_results(tmp_path / "m")
+    assert TradeoffSpec.from_data(doc["meta"]["tradeoff"]["spec"], "m") == spec_of()
+    assert {c["id"] for c in doc["cases"]} == {p.id for p in plan_points(spec_of())}
+
+
 def test_a_part_without_tables_leaves_the_merge_its_results_only(tmp_path):
     a = part(tmp_path / "a", spec_of())
     b = part(tmp_path / "b", spec_of(budgets=(10,)), with_tables=False)

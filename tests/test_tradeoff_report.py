@@ -120,7 +120,8 @@ def test_a_ladder_not_all_flown_has_no_answer_yet(tmp_path):
     assert rows == [
         "| osqp | safe | sparse | 40.00 | 2 of 3 rungs flown | - | 50 | 2.00 / 5.00 |",
         "| piqp | paper | sparse | not flown | 0 of 1 rungs flown | - | 0 of 1 rungs flown | - |",
-        "| qpoases | safe | condensed | 40.00 | no such ladder | - | 20 | 2.00 / 5.00 |"]
+        "| qpoases | safe | condensed | 40.00 | no such ladder in the grid | - | 20 "
+        "| 2.00 / 5.00 |"]
     assert "6 of 9 points finished" in write_tradeoff_report(out).read_text()
 
 

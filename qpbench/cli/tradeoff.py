@@ -25,6 +25,7 @@ from qpbench.run.cases import DEFAULTS, ON_FAILURE
 from qpbench.run.tradeoff import (
     BUDGETS,
     DEFAULT_FORMS,
+    LADDERS,
     QUICK,
     TOLERANCES,
     TradeoffSpec,
@@ -38,7 +39,7 @@ from qpbench.run.tradeoff_merge import merge_tradeoffs
 from qpbench.run.tradeoff_run import Execution, stored_spec, tradeoff_command
 from qpbench.world.track_file import load_track
 
-GRID = ("solvers", "tolerances", "budgets", "constraints", "track", "laps", "quick",
+GRID = ("solvers", "tolerances", "budgets", "ladders", "constraints", "track", "laps", "quick",
         "reference", "on_failure", "forms", "horizon", "safe_set_points", "set", "out",
         "overwrite")
 """The options that make the grid or choose its directory (refused with ``--resume``)."""
@@ -55,6 +56,9 @@ def add_tradeoff(sub: Any, jobs: Any) -> None:
                     f"{','.join(f'{t:g}' for t in TOLERANCES)})")
     tr.add_argument("--budgets", default=None, help="the ladder of iteration budgets per "
                     f"step (default {','.join(map(str, BUDGETS))})")
+    tr.add_argument("--ladders", default=None, help=f"the ladder(s) to fly, of "
+                    f"{', '.join(LADDERS)} (default both; a map flown in parts may fly one "
+                    "per command, see qpbench merge)")
     tr.add_argument("--constraints", default=None, help="track constraint form(s): paper, "
                     f"safe (default {','.join(DEFAULTS.constraints)})")
     tr.add_argument("--forms", default=None, help=f"QP form(s) of {', '.join(FORMS)}: each "
@@ -181,6 +185,8 @@ def spec_of(args: argparse.Namespace) -> TradeoffSpec:
         tuple(opt.choices(args.constraints, CONSTRAINTS, "constraints")),
         forms=DEFAULT_FORMS if args.forms is None else
         tuple(opt.choices(args.forms, FORMS, "forms")),
+        ladders=LADDERS if args.ladders is None else
+        tuple(opt.choices(args.ladders, LADDERS, "ladders")),
         reference=reference_solver(args.reference), quick=args.quick, **pick)
     check_grid(spec)
     return spec

@@ -132,7 +132,8 @@ class Group:
     reference_flown: bool = True
     """Whether the reference's point is in the files (a reference flown may have failed)."""
     planned: dict[str, int] | None = None
-    """The rungs the grid flies on each ladder (0: the solver has no such ladder); None in
+    """The rungs the grid flies on each ladder (0: the solver has no such ladder, or the grid
+    flies none of it, ``--ladders``); None in
     files that do not say."""
 
     def axis(self, name: str) -> list[Entry]:
@@ -149,7 +150,7 @@ class Group:
         want = None if self.planned is None else self.planned.get(name)
         have = len(self.axis(name))
         if want == 0:
-            return "no such ladder"
+            return "no such ladder in the grid"
         if want is not None and have < want:
             return f"{have} of {want} rungs flown"
         return None

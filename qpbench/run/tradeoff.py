@@ -45,6 +45,9 @@ BUDGETS = (5, 10, 20, 50, 100, 200, 500)
 """The default budget ladder (iterations per solve)."""
 QUICK = {"track": "loop", "laps": 3, "tolerances": (1e-1, 1e-3, 1e-6), "budgets": (5, 25)}
 """The ``--quick`` preset (what CI runs): a short track, few laps, short ladders."""
+LADDERS = ("tolerance", "budget")
+"""The ladders a tradeoff may fly (``--ladders``; both unless told): a map flown in parts
+may fly one ladder in one command and the other in another (:mod:`.tradeoff_merge`)."""
 DEFAULT_FORMS = ("sparse",)
 """The QP forms a tradeoff flies unless ``--forms`` says otherwise."""
 REFERENCE_SOLVERS = ("piqp", "clarabel")
@@ -124,9 +127,10 @@ class TradeoffSpec:
     on_failure: str = DEFAULTS.on_failure
     forms: tuple[str, ...] = DEFAULT_FORMS
     quick: bool = False
+    ladders: tuple[str, ...] = LADDERS
 
     def __post_init__(self) -> None:
-        for name in ("solvers", "tolerances", "budgets", "constraints", "forms"):
+        for name in ("solvers", "tolerances", "budgets", "constraints", "forms", "ladders"):
             if not getattr(self, name):
                 raise ConfigError(f"a tradeoff needs at least one of {name}")
         for t in self.tolerances:
@@ -135,6 +139,7 @@ class TradeoffSpec:
             budget_profile(b)
         _among(self.constraints, CONSTRAINTS, "constraint form")
         _among(self.forms, FORMS, "QP form")
+        _among(self.ladders, LADDERS, "ladder")
         _among((self.on_failure,), ON_FAILURE, "on-failure choice")
         for name in ("laps", "horizon", "safe_set_points"):
             if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int) \
@@ -228,9 +233,9 @@ def ladders(spec: TradeoffSpec, solver: str, form: str) -> list[tuple[str, str, 
     if form not in cls.capabilities.forms:
         return []
     rungs: list[tuple[str, str, float]] = []
-    if TOLERANCE_SETTINGS.get(cls.solver):
+    if TOLERANCE_SETTINGS.get(cls.solver) and "tolerance" in spec.ladders:
         rungs += [(tolerance_profile(t), "tolerance", t) for t in spec.tolerances]
-    if cls.solver in ITERATION_SETTINGS:
+    if cls.solver in ITERATION_SETTINGS and "budget" in spec.ladders:
         rungs += [(budget_profile(b), "budget", b) for b in spec.budgets]
     return rungs
 
@@ -258,8 +263,12 @@ def check_grid(spec: TradeoffSpec) -> None:
             raise UsageError(f"--solvers {solver}: it takes none of the forms "
                              f"{', '.join(spec.forms)} (it takes {', '.join(sorted(takes))}; "
                              "see --forms)")
-        raise UsageError(f"--solvers {solver}: it has neither a tolerance nor an iteration "
-                         "limit the ladders could set")
+        if len(spec.ladders) == len(LADDERS):
+            raise UsageError(f"--solvers {solver}: it has neither a tolerance nor an "
+                             "iteration limit the ladders could set")
+        what = {"tolerance": "tolerance", "budget": "iteration limit"}[spec.ladders[0]]
+        raise UsageError(f"--solvers {solver}: it has no {what} the ladders could set "
+                         "(see --ladders)")
 
 
 def _point(spec: TradeoffSpec, form: str, constraints: str, solver: str, profile: str,

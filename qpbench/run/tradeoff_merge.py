@@ -4,7 +4,7 @@ A tradeoff's points are independent cases, so a map may be flown in parts: by se
 commands (a solver or a constraint form each), on several days, or on several machines of
 one kind. Merged, they are the map one command over the union of their grids would have
 written, wholly or partly flown: its grid is the union (solvers, constraint forms, QP forms,
-both ladders), each point once, and ``qpbench tradeoff --resume`` on the merged directory
+the ladders), each point once, and ``qpbench tradeoff --resume`` on the merged directory
 flies whatever the union has that no part flew (when the parts' tables were merged too).
 
 What must agree, or the merge is refused in one line: the world (the track and its digest,
@@ -29,7 +29,7 @@ from typing import Any
 from qpbench.errors import ResultsError
 from qpbench.results.files import ResultsWriter, load_results, read_tables
 from qpbench.run.summary import SOLVES_COLUMNS
-from qpbench.run.tradeoff import TradeoffSpec, plan_points
+from qpbench.run.tradeoff import LADDERS, TradeoffSpec, plan_points
 from qpbench.run.tradeoff_run import planned_rungs
 
 AGREE = ("track", "laps", "horizon", "safe_set_points", "reference", "on_failure", "quick")
@@ -136,6 +136,7 @@ def _union(specs: list[TradeoffSpec]) -> TradeoffSpec:
     first = specs[0]
     return TradeoffSpec(
         solvers=united("solvers"), constraints=united("constraints"), forms=united("forms"),
+        ladders=tuple(name for name in LADDERS if name in united("ladders")),
         tolerances=tuple(sorted(united("tolerances"), reverse=True)),
         budgets=tuple(sorted(united("budgets"))),
         **{name: getattr(first, name) for name in AGREE})
