@@ -119,7 +119,8 @@ def test_a_part_without_tables_leaves_the_merge_its_results_only(tmp_path):
     merge_tradeoffs([a, b], tmp_path / "m", ["merge"])
     info = load_results(tmp_path / "m")["meta"]["tradeoff"]
     assert info["tables"].startswith("results.json only") and str(b) in info["tables"]
-    assert not (tmp_path / "m" / "solves.csv").read_text().splitlines()[1:]
+    assert not (tmp_path / "m" / "solves.csv").exists()
+    assert not (tmp_path / "m" / "laps.npz").exists()
 
 
 @pytest.mark.parametrize("change, fragment", [
@@ -176,6 +177,10 @@ def test_merge_writes_the_report_and_never_replaces_a_run_unasked(tmp_path, caps
     assert "merged" in capsys.readouterr().out
     one_error(capsys, ["merge", str(a), str(b), "--out", str(out)], "already holds a run")
     assert main(["merge", str(a), str(b), "--out", str(out), "--overwrite"]) == 0
+    assert (out / "solves.csv").exists()
+    (b / "solves.csv").unlink()  # merged again without tables: none of the old ones stay
+    assert main(["merge", str(a), str(b), "--out", str(out), "--overwrite"]) == 0
+    assert not (out / "solves.csv").exists() and (out / "report.md").exists()
 
 
 LADDER = st.lists(st.sampled_from([0.1, 0.01, 1e-3]), min_size=1, max_size=3, unique=True)

@@ -124,7 +124,7 @@ def merge(args: argparse.Namespace, argv: list[str]) -> int:
         raise UsageError(f"merge: --out '{args.out}' is one of the parts; name a new directory")
     with claim(args.out):
         check_dir_target(args.out / "figures", "the report's figures directory")
-        check_fresh(args.out, args.overwrite, ())
+        check_fresh(args.out, args.overwrite, ("solves.csv", "laps.npz"))  # tables or none
         writer = merge_tradeoffs(parts, args.out, argv)
         info = writer.meta["tradeoff"]
         print(f"merged {len(writer.cases)} of the united grid's {info['points']} points into "

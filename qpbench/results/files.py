@@ -138,14 +138,15 @@ class ResultsWriter:
         csv.writer(self._csv).writerows(rows)
         self._traces.update(traces)
 
-    def save(self) -> None:
-        """Write every file anew (atomically)."""
+    def save(self, tables: bool = True) -> None:
+        """Write every file anew (atomically); ``tables=False``: ``results.json`` alone."""
         doc = {"format": FORMAT, "version": VERSION, "meta": self.meta, "cases": self.cases}
         text = json.dumps(doc, indent=1, allow_nan=False, default=json_default)
-        atomic_write(self.out / "solves.csv", self._csv.getvalue().encode())
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **self._traces)  # type: ignore[arg-type]
-        atomic_write(self.out / "laps.npz", buf.getvalue())
+        if tables:
+            atomic_write(self.out / "solves.csv", self._csv.getvalue().encode())
+            buf = io.BytesIO()
+            np.savez_compressed(buf, **self._traces)  # type: ignore[arg-type]
+            atomic_write(self.out / "laps.npz", buf.getvalue())
         atomic_write(self.results_path, text.encode())
 
 

@@ -15,8 +15,9 @@ two parts flew (the LQR lap, a reference) must have flown the same laps, lap tim
 excursions, which do not depend on the machine's speed; the first part's is kept.
 
 The tables (``solves.csv``, ``laps.npz``) are merged when every part has both; else the
-merged directory holds ``results.json`` alone, which the report needs, and its metadata says
-which part lacked them.
+merged directory holds ``results.json`` alone, which is all the report reads, and its
+metadata says which part lacked them (such a map is not resumed: a part flown later is
+merged in instead).
 """
 
 from __future__ import annotations
@@ -63,13 +64,14 @@ def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str]) -> ResultsWri
         writer.meta["tradeoff"]["tables"] = (f"results.json only: '{missing}' has no "
                                              "solves.csv or laps.npz")
         writer.extend(cases, [], {})
-    else:
-        writer.meta["tradeoff"]["tables"] = "merged"
-        for part, ids in zip(parts, taken, strict=True):
-            rows, traces = read_tables(part, SOLVES_COLUMNS, f"cannot merge '{part}'")
-            writer.extend([c for c in cases if c["id"] in ids],
-                          (r for r in rows if r and r[0] in ids),
-                          {k: v for k, v in traces.items() if k.rsplit("/", 2)[0] in ids})
+        writer.save(tables=False)
+        return writer
+    writer.meta["tradeoff"]["tables"] = "merged"
+    for part, ids in zip(parts, taken, strict=True):
+        rows, traces = read_tables(part, SOLVES_COLUMNS, f"cannot merge '{part}'")
+        writer.extend([c for c in cases if c["id"] in ids],
+                      (r for r in rows if r and r[0] in ids),
+                      {k: v for k, v in traces.items() if k.rsplit("/", 2)[0] in ids})
     writer.save()
     return writer
 
