@@ -139,6 +139,14 @@ def test_the_report_and_its_figures_from_the_files(tmp_path):
            "| 3 / 1 |" in text
 
 
+def test_a_point_stopped_early_is_set_beside_the_references_lap_of_its_number(tmp_path):
+    cases = [entry("clarabel", "reference", 1e-9),
+             entry("osqp", "tolerance", 0.1, last=66.0, laps=1, status="timeout")]
+    text = write_tradeoff_report(results(tmp_path, cases)).read_text()
+    assert "| osqp/safe | tolerance | 0.1 | timeout | 66.00 (lap 1 of 3) | +10.00% |" in text
+    assert "| clarabel/safe | reference | 1e-09 | ok | 40.00 | +0.00% |" in text
+
+
 def test_a_pareto_front_keeps_what_nothing_beats():
     assert front_of([(1.0, 50.0), (2.0, 45.0), (3.0, 47.0), (0.5, 60.0), (4.0, 40.0)]) == [
         (0.5, 60.0), (1.0, 50.0), (2.0, 45.0), (4.0, 40.0)]

@@ -63,7 +63,7 @@ def write_tradeoff_report(out: Path) -> Path:
     except SchemaError as exc:
         raise ResultsError(f"'{out / 'results.json'}' is damaged: {exc}") from exc
     gs = groups(doc)
-    lines = _head(doc) + answer_table(gs) + _twenty_hertz(gs) + _points(doc, gs)
+    lines = _head(doc) + answer_table(gs) + _twenty_hertz(gs) + _points(doc)
     lines += figs.draw_all(gs, doc, out / "figures", out)
     path = out / "report.md"
     atomic_write(path, ("\n".join(lines) + "\n").encode())
@@ -183,14 +183,15 @@ def _twenty_hertz(gs: list[Group]) -> list[str]:
             *[f"- {twenty_hertz(g)}" for g in gs], ""]
 
 
-def _points(doc: dict[str, Any], gs: list[Group]) -> list[str]:
+def _points(doc: dict[str, Any]) -> list[str]:
     lines = ["## Points", "", "| case | axis | rung | status | last lap (s) | vs reference | "
              "most outside (m) | failed solves | answers applied / shifted | solver ms a step "
              "(call + form) median / p99 / max | median iterations |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    refs = {g.constraints: g.reference for g in gs}
     points = [c for c in doc["cases"] if isinstance(c.get("params"), dict)
               and c["params"].get("axis") in _AXES and c["solver"]]
+    refs = {c["constraints"]: [lap["lap_time_s"] for lap in c["laps"]]
+            for c in points if c["params"]["axis"] == "reference"}
     for c in sorted(points, key=_grid_order):
         lines.append(_point_row(c, refs.get(c["constraints"]),
                                 int(doc["meta"]["tradeoff"]["spec"]["laps"])))
@@ -213,18 +214,27 @@ def _grid_order(c: Entry) -> tuple[str, str, str, int, float]:
     return p["form"], c["constraints"], solver, _AXES.index(p["axis"]), rung
 
 
-def _point_row(c: Entry, ref: float | None, laps: int) -> str:
+def _point_row(c: Entry, ref_laps: list[float] | None, laps: int) -> str:
+    """A point's row: its last lap beside the reference's lap of the same number.
+
+    That is the last one, unless the point stopped early: then the row says which lap of
+    how many it is.
+    """
     p, s = c["params"], c["solves"]
     lap = c["laps"][-1]["lap_time_s"] if c["laps"] and c["laps"][-1].get("completed", True) \
         else None  # a lap that ended outside the tube is no lap time
+    number = len(c["laps"])
+    ref = ref_laps[number - 1] if ref_laps and 0 < number <= len(ref_laps) else None
     versus = "-" if lap is None or not ref else f"{(lap - ref) / ref:+.2%}"
+    shown = "-" if lap is None else f"{lap:.2f}" + ("" if number == laps else
+                                                     f" (lap {number} of {laps})")
     reasons = ", ".join(f"{k} {v}" for k, v in sorted(s.get("failures_by_reason", {}).items()))
     applied = s.get("failed_answers_applied", 0)
     iters = s["iterations"].get("median")
     form = "" if p.get("form", "sparse") == "sparse" else f"/{p['form']}"
     return (f"| {c['solver']}/{c['constraints']}{form} | {p['axis']} | "
             f"{_rung(p['value'], p['axis'])} "
-            f"| {_status(c)} | {'-' if lap is None else f'{lap:.2f}'} | {versus} | "
+            f"| {_status(c)} | {shown} | {versus} | "
             f"{excursion(c):.3f} | {s['failed']}{f' ({reasons})' if reasons else ''} | "
             f"{applied} / {s['failed'] - applied} | {_ms(call(c, 'median'))} / "
             f"{_ms(call(c, 'p99'))} / {_ms(call(c, 'max'))} | "
