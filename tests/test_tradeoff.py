@@ -256,6 +256,27 @@ def test_the_grid_over_forms_flies_each_solver_on_the_forms_it_takes():
         "qpoases/safe/condensed": {"tolerance": 0, "budget": 2}}
 
 
+def test_proxqps_budget_caps_its_outer_iterations_and_the_grid_says_so():
+    """ProxQP's max_iter counts outer iterations; the iterations it reports are inner ones,
+    more than the budget on an MPC step (so the report reads no budget off them)."""
+    from qpbench.control.scenario import ConstraintForm, World
+    from qpbench.run.tradeoff import budget_units
+    from qpbench.world.track_file import load_track
+
+    if "proxsuite" not in available():
+        pytest.skip("needs proxsuite")
+    assert set(budget_units(("proxsuite", "piqp", "osqp"))) == {"proxsuite"}
+    world = World(load_track("paper"), horizon=6, safe_set_points=12)
+    tube = ConstraintForm.named("safe")
+    f = world.mpc(tube)
+    params = world.mpc_parameters(f, tube)
+    params.reset()
+    update = params.write(world.lqr_lap.log.x[40], None)[0]
+    capped = make_backend("proxsuite", f.qp, mode="cold", profile=budget_profile(1))
+    result = capped.solve(update, None)
+    assert result.status is Status.MAX_ITER and result.iterations > 1
+
+
 def test_a_grid_of_one_ladder_flies_that_ladder_only():
     both = TradeoffSpec(("piqp", "qpoases"), (0.1, 1e-6), (5, 50), ("safe",), "loop", 2,
                         forms=("condensed",))

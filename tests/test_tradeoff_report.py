@@ -82,6 +82,19 @@ def test_per_iteration_cost_and_what_20_hz_buys(tmp_path):
     line = twenty_hertz(groups(doc)[0])
     assert "affords about 98 iterations" in line and "at budget 20 it reaches lap 48.00 s" in line
     assert "(reference 40.00 s)" in line
+    other = twenty_hertz(groups(doc)[0], {"osqp": "outer iterations"})
+    assert "affords about 98 of its counted iterations" in other and "budget 20" not in other
+
+
+def test_a_budget_that_caps_other_iterations_is_said_beside_the_answers(tmp_path):
+    out = results(tmp_path, [entry("clarabel", "reference", 1e-9),
+                             entry("proxsuite", "budget", 5, iterations=40.0)])
+    doc = json.loads((out / "results.json").read_text())
+    doc["meta"]["tradeoff"]["budget_units"] = {"proxsuite": "outer iterations"}
+    (out / "results.json").write_text(json.dumps(doc))
+    text = write_tradeoff_report(out).read_text()
+    assert "proxsuite's budgets cap its outer iterations." in text
+    assert "proxsuite (safe) affords about" in text and "no budget is read off" in text
 
 
 def test_the_answer_table(tmp_path):

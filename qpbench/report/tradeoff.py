@@ -26,7 +26,7 @@ from qpbench.report.tradeoff_answers import (
     last_lap,
 )
 from qpbench.results.files import atomic_write, load_results
-from qpbench.results.schema import Bool, ListOf, Num, Obj, SchemaError, Str, check
+from qpbench.results.schema import Bool, ListOf, MapOf, Num, Obj, SchemaError, Str, check
 
 _WHOLE = Num(whole=True, minimum=1)
 _POINTS = Num(whole=True, minimum=0)
@@ -35,7 +35,7 @@ TRADEOFF = Obj({"spec": Obj({"laps": _WHOLE, "track": Str(), "horizon": _WHOLE,
                 "points": _POINTS, "ran_on": Str(),
                 "parallel_load": Bool(),
                 "reference": Obj({"solver": Str(), "profile": Str(), "why": Str()})},
-               {"tables": Str(),
+               {"tables": Str(), "budget_units": MapOf(Str()),
                 "parts": ListOf(Obj({"command": ListOf(Str()), "points": _POINTS,
                                      "qpbench_commit": Str(null=True),
                                      "start_time": Str(null=True), "ran_on": Str(null=True)}))})
@@ -63,7 +63,9 @@ def write_tradeoff_report(out: Path) -> Path:
     except SchemaError as exc:
         raise ResultsError(f"'{out / 'results.json'}' is damaged: {exc}") from exc
     gs = groups(doc)
-    lines = _head(doc) + answer_table(gs) + _twenty_hertz(gs) + _points(doc)
+    units = doc["meta"]["tradeoff"].get("budget_units", {})
+    lines = _head(doc) + answer_table(gs) + _units(units) + _twenty_hertz(gs, units) \
+        + _points(doc)
     lines += figs.draw_all(gs, doc, out / "figures", out)
     path = out / "report.md"
     atomic_write(path, ("\n".join(lines) + "\n").encode())
@@ -151,8 +153,18 @@ def answer_table(gs: list[Group]) -> list[str]:
     return lines + [""]
 
 
-def twenty_hertz(g: Group) -> str:
-    """What the sampling period buys solver ``g``: its iterations and the lap they reach."""
+def _units(units: dict[str, str]) -> list[str]:
+    """What the budgets cap, where a solver's cap counts other iterations than it reports."""
+    return [f"{solver}'s budgets cap its {unit}." for solver, unit in sorted(units.items())] \
+        + ([""] if units else [])
+
+
+def twenty_hertz(g: Group, units: dict[str, str] | None = None) -> str:
+    """What the sampling period buys solver ``g``: its iterations and the lap they reach.
+
+    ``units`` names the solvers whose budgets cap other iterations than they count: their
+    affordable iterations are not read as a budget.
+    """
     cost = iteration_cost(g.points)
     fits = None if cost is None else cost.affordable()
     form = "" if g.form == "sparse" else f", {g.form}"
@@ -163,6 +175,9 @@ def twenty_hertz(g: Group) -> str:
         return f"{head}: no iteration fits in {PERIOD_MS:g} ms at the measured cost."
     within = [e for e in g.axis("budget") if e["params"]["value"] <= fits]
     rate = f"{cost.per_iteration_ms:.3f} ms per iteration + {cost.fixed_ms:.2f} ms per call"
+    if g.solver in (units or {}):
+        return (f"{head} affords about {fits} of its counted iterations a step ({rate}); "
+                "its budgets cap other iterations (above), so no budget is read off them.")
     if not g.axis("budget"):
         return f"{head} affords about {fits} iterations a step ({rate}); no budget finished."
     if not within:
@@ -175,12 +190,12 @@ def twenty_hertz(g: Group) -> str:
             + ("" if g.reference is None else f" (reference {g.reference:.2f} s)") + ".")
 
 
-def _twenty_hertz(gs: list[Group]) -> list[str]:
+def _twenty_hertz(gs: list[Group], units: dict[str, str]) -> list[str]:
     if not gs:
         return []
     return ["The per-iteration cost is fitted to each point's median call time against its "
             "median iterations (a fixed cost per call plus one per iteration).", "",
-            *[f"- {twenty_hertz(g)}" for g in gs], ""]
+            *[f"- {twenty_hertz(g, units)}" for g in gs], ""]
 
 
 def _points(doc: dict[str, Any]) -> list[str]:

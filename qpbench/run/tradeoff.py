@@ -33,6 +33,7 @@ from qpbench.run.cases import DEFAULTS, Case
 from qpbench.run.sweep_file import Point
 from qpbench.solvers import available, backend_class, resolve
 from qpbench.solvers.profiles import (
+    BUDGET_UNITS,
     ITERATION_SETTINGS,
     TOLERANCE_SETTINGS,
     budget_profile,
@@ -250,6 +251,15 @@ def own_form(solver: str, forms: tuple[str, ...]) -> str:
         if name in takes:
             return name
     raise ConfigError(f"{solver} takes no QP form")  # pragma: no cover - every backend takes one
+
+
+def budget_units(solvers: tuple[str, ...]) -> dict[str, str]:
+    """What the budget caps, per solver whose budget caps other iterations than it counts.
+
+    The results' ``meta.tradeoff.budget_units``: the report says so beside its answers.
+    """
+    units = {name: BUDGET_UNITS.get(backend_class(name).solver) for name in solvers}
+    return {name: unit for name, unit in units.items() if unit}
 
 
 def check_grid(spec: TradeoffSpec) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 from qpbench.errors import ResultsError
 from qpbench.results.files import ResultsWriter, load_results, read_tables
 from qpbench.run.summary import SOLVES_COLUMNS
-from qpbench.run.tradeoff import LADDERS, TradeoffSpec, plan_points
+from qpbench.run.tradeoff import LADDERS, TradeoffSpec, budget_units, plan_points
 from qpbench.run.tradeoff_run import planned_rungs
 
 AGREE = ("track", "laps", "horizon", "safe_set_points", "reference", "on_failure", "quick")
@@ -186,6 +186,7 @@ def _meta(docs: list[dict[str, Any]], parts: list[Path], union: TradeoffSpec,
                 start_time=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"))
     meta.pop("resumed", None)
     info.update(spec=union.as_data(), points=len(points), rungs=planned_rungs(points),
+                budget_units=budget_units(union.solvers),
                 ran_on=f"{len(parts)} merged runs",
                 parallel_load=any(doc["meta"]["tradeoff"].get("parallel_load", True)
                                   for doc in docs),

@@ -26,6 +26,7 @@ from qpbench.run.tradeoff import (
     REFERENCE_SOLVERS,
     TradeoffPoint,
     TradeoffSpec,
+    budget_units,
     plan_points,
 )
 from qpbench.run.tradeoff_exec import execute
@@ -74,6 +75,7 @@ def tradeoff_command(spec: TradeoffSpec, out: Path, argv: list[str], how: Execut
     versions = {name: backend_class(name).version() for name in solvers}
     writer = _writer(spec, out, argv, how, versions, len(points), resume)
     writer.meta["tradeoff"].setdefault("rungs", planned_rungs(points))  # files before it lack it
+    writer.meta["tradeoff"].setdefault("budget_units", budget_units(spec.solvers))
     todo = [p for p in points if p.id not in writer.finished]
     for point in points:
         if point.id in writer.finished:

@@ -81,6 +81,13 @@ ITERATION_SETTINGS: dict[str, str] = {
 """Each solver's cap on iterations per solve (what ``iter=B`` sets; for the active-set
 methods, DAQP and qpOASES, working-set changes); a solver missing here has no budget to
 set and refuses the budget ladder."""
+BUDGET_UNITS: dict[str, str] = {
+    "proxqp": "outer (augmented-Lagrangian) iterations, each of which runs inner Newton "
+              "iterations (up to its max_iter_in, 1500); its iteration count is of the inner "
+              "ones (a small QP made 6, 13 and 29 of them at max_iter 1, 2 and 5)",
+}
+"""Where a solver's cap (:data:`ITERATION_SETTINGS`) counts other iterations than the ones
+it reports, what it counts; everywhere else the budget caps the counted iterations."""
 TOLERANCE_PREFIX, BUDGET_PREFIX = "tol=", "iter="
 MAX_BUDGET = 1_000_000
 """The largest iteration budget: far past any solver's default limit (OSQP's is 4000)."""
