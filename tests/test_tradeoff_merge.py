@@ -137,6 +137,24 @@ def test_parts_of_other_worlds_or_machines_are_refused(tmp_path, change, fragmen
         merge_tradeoffs([a, b], tmp_path / "m", ["merge"])
 
 
+def test_parts_of_two_machines_merge_when_asked_with_each_machine_said(tmp_path):
+    a = part(tmp_path / "a", spec_of())
+    b = part(tmp_path / "b", spec_of(budgets=(10,)), machine_cpu="Another CPU")
+    merge_tradeoffs([a, b], tmp_path / "m", ["merge"], across_machines=True)
+    doc = load_results(tmp_path / "m")
+    info = doc["meta"]["tradeoff"]
+    assert [p["machine"].split(",")[0] for p in info["parts"]][1] == "Another CPU"
+    shared = {s["id"]: s["median_call_ms"] for s in info["across_machines"]}
+    flown_by_both = {p.id for p in plan_points(spec_of())} & \
+        {p.id for p in plan_points(spec_of(budgets=(10,)))}
+    assert set(shared) == flown_by_both and all(len(by) == 2 for by in shared.values())
+    assert "2 CPU models" in doc["meta"]["machine"]["cpu"]
+    from qpbench.report.tradeoff import write_tradeoff_report
+
+    text = write_tradeoff_report(tmp_path / "m").read_text()
+    assert "Call times from more than one machine" in text and "on Another CPU" in text
+
+
 def test_a_point_flown_differently_by_two_parts_is_refused(tmp_path):
     a = part(tmp_path / "a", spec_of())
     b = part(tmp_path / "b", spec_of(budgets=(10,)))

@@ -109,6 +109,9 @@ def add_merge(sub: Any) -> None:
                          "and machine")
     mg.add_argument("--out", type=Path, required=True, help="the merged map's directory")
     mg.add_argument("--overwrite", action="store_true", help="replace results in --out")
+    mg.add_argument("--across-machines", action="store_true",
+                    help="merge parts flown on different CPUs (laps and iterations compare; "
+                         "each part's machine and the shared points' calls are recorded)")
 
 
 def merge(args: argparse.Namespace, argv: list[str]) -> int:
@@ -125,7 +128,7 @@ def merge(args: argparse.Namespace, argv: list[str]) -> int:
     with claim(args.out):
         check_dir_target(args.out / "figures", "the report's figures directory")
         check_fresh(args.out, args.overwrite, ("solves.csv", "laps.npz"))  # tables or none
-        writer = merge_tradeoffs(parts, args.out, argv)
+        writer = merge_tradeoffs(parts, args.out, argv, args.across_machines)
         info = writer.meta["tradeoff"]
         print(f"merged {len(writer.cases)} of the united grid's {info['points']} points into "
               f"{writer.results_path} (tables: {info['tables']})")

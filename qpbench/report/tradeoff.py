@@ -38,7 +38,10 @@ TRADEOFF = Obj({"spec": Obj({"laps": _WHOLE, "track": Str(), "horizon": _WHOLE,
                {"tables": Str(), "budget_units": MapOf(Str()),
                 "parts": ListOf(Obj({"command": ListOf(Str()), "points": _POINTS,
                                      "qpbench_commit": Str(null=True),
-                                     "start_time": Str(null=True), "ran_on": Str(null=True)}))})
+                                     "start_time": Str(null=True), "ran_on": Str(null=True)},
+                                    {"machine": Str()})),
+                "across_machines": ListOf(Obj({"id": Str(),
+                                               "median_call_ms": MapOf(Num(minimum=0))}))})
 """What the report reads of the metadata's ``tradeoff`` entry (``parts`` and ``tables``: a
 merged map's, :mod:`qpbench.run.tradeoff_merge`)."""
 POINT = Obj({"axis": Str(), "value": Num(null=True), "form": Str()})
@@ -64,7 +67,8 @@ def write_tradeoff_report(out: Path) -> Path:
         raise ResultsError(f"'{out / 'results.json'}' is damaged: {exc}") from exc
     gs = groups(doc)
     units = doc["meta"]["tradeoff"].get("budget_units", {})
-    lines = _head(doc) + answer_table(gs) + _units(units) + _twenty_hertz(gs, units) \
+    across = "across_machines" in doc["meta"]["tradeoff"]
+    lines = _head(doc) + answer_table(gs) + _units(units) + _twenty_hertz(gs, units, across) \
         + _points(doc)
     lines += figs.draw_all(gs, doc, out / "figures", out)
     path = out / "report.md"
@@ -113,9 +117,26 @@ def _parts(info: dict[str, Any]) -> list[str]:
              f"{info.get('tables', 'unknown')}):", ""]
     for part in info["parts"]:
         commit = (part["qpbench_commit"] or "unknown")[:7]
+        machine = f" of {part['machine']}" if "machine" in part else ""
         lines.append(f"- `{' '.join(part['command'])}`: commit {commit}, begun "
                      f"{part['start_time'] or 'at an unknown time'} on "
-                     f"{part['ran_on'] or 'unknown workers'}, {part['points']} point(s) kept")
+                     f"{part['ran_on'] or 'unknown workers'}{machine}, {part['points']} "
+                     "point(s) kept")
+    return lines + _machines(info.get("across_machines"))
+
+
+def _machines(shared: list[dict[str, Any]] | None) -> list[str]:
+    """A map merged across machines: which, and the calls of the points flown on each."""
+    if shared is None:
+        return []
+    lines = ["", "**Call times from more than one machine** (`--across-machines`): laps, "
+             "excursions and iterations compare across the parts; milliseconds only within "
+             "one machine (each part's is above). The points flown on more than one, median "
+             "call per machine:", ""]
+    for point in shared:
+        calls = ", ".join(f"{ms:.2f} ms on {machine}"
+                          for machine, ms in sorted(point["median_call_ms"].items()))
+        lines.append(f"- {point['id']}: {calls}")
     return lines
 
 
@@ -190,11 +211,12 @@ def twenty_hertz(g: Group, units: dict[str, str] | None = None) -> str:
             + ("" if g.reference is None else f" (reference {g.reference:.2f} s)") + ".")
 
 
-def _twenty_hertz(gs: list[Group], units: dict[str, str]) -> list[str]:
+def _twenty_hertz(gs: list[Group], units: dict[str, str], across: bool) -> list[str]:
     if not gs:
         return []
+    where = " Each solver's CPU is the one its points were flown on (above)." if across else ""
     return ["The per-iteration cost is fitted to each point's median call time against its "
-            "median iterations (a fixed cost per call plus one per iteration).", "",
+            f"median iterations (a fixed cost per call plus one per iteration).{where}", "",
             *[f"- {twenty_hertz(g, units)}" for g in gs], ""]
 
 

@@ -10,9 +10,12 @@ flies whatever the union has that no part flew (when the parts' tables were merg
 What must agree, or the merge is refused in one line: the world (the track and its digest,
 laps, horizon, safe-set size), the rules (reference, on-failure choice, preset, solver
 settings), qpbench's version, each solver's version, and the machine's CPU model and cores
-(the points' call times go side by side in one figure and one Pareto front). A point that
-two parts flew (the LQR lap, a reference) must have flown the same laps, lap times and
-excursions, which do not depend on the machine's speed; the first part's is kept.
+(the points' call times go side by side in one figure and one Pareto front), unless
+``across_machines``: then each part's machine is recorded, and for each point flown on more
+than one machine its median call on each (``meta.tradeoff.across_machines``), which the
+report shows as the measured ratio between them. A point that two parts flew (the LQR lap,
+a reference) must have flown the same laps, lap times and excursions, which do not depend
+on the machine's speed; the first part's is kept.
 
 The tables (``solves.csv``, ``laps.npz``) are merged when every part has both; else the
 merged directory holds ``results.json`` alone, which is all the report reads, and its
@@ -41,7 +44,8 @@ EXCURSION_TOL_M = 1e-6
 an excursion is the same arithmetic on the same machine)."""
 
 
-def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str]) -> ResultsWriter:
+def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str],
+                    across_machines: bool = False) -> ResultsWriter:
     """Write the merged map of the tradeoffs in ``parts`` to ``out``; its writer.
 
     Raises
@@ -54,11 +58,15 @@ def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str]) -> ResultsWri
     docs = [load_results(part) for part in parts]
     specs = [_spec(doc, part) for doc, part in zip(docs, parts, strict=True)]
     for doc, spec, part in zip(docs[1:], specs[1:], parts[1:], strict=True):
-        _check_agree(docs[0], specs[0], parts[0], doc, spec, part)
+        _check_agree(docs[0], specs[0], parts[0], doc, spec, part, across_machines)
     union = _union(specs)
     points = plan_points(union)
     cases, taken = _cases(docs, parts)
     writer = ResultsWriter(out, _meta(docs, parts, union, points, taken, argv), SOLVES_COLUMNS)
+    cpus = sorted({str(doc["meta"]["machine"]["cpu"]) for doc in docs})
+    if len({_machine(doc["meta"]) for doc in docs}) > 1:
+        writer.meta["tradeoff"]["across_machines"] = _shared_calls(docs)
+        writer.meta["machine"]["cpu"] = f"{len(cpus)} CPU models: {'; '.join(cpus)}"
     missing = next((part for part in parts if not _has_tables(part)), None)
     if missing is not None:
         writer.meta["tradeoff"]["tables"] = (f"results.json only: '{missing}' has no "
@@ -85,7 +93,8 @@ def _spec(doc: dict[str, Any], part: Path) -> TradeoffSpec:
 
 
 def _check_agree(first: dict[str, Any], spec0: TradeoffSpec, part0: Path,
-                 doc: dict[str, Any], spec: TradeoffSpec, part: Path) -> None:
+                 doc: dict[str, Any], spec: TradeoffSpec, part: Path,
+                 across_machines: bool) -> None:
     """Refuse a part that does not share ``first``'s world, rules, versions and machine."""
     head = f"cannot merge '{part}' with '{part0}':"
     for name in AGREE:
@@ -105,9 +114,10 @@ def _check_agree(first: dict[str, Any], spec0: TradeoffSpec, part0: Path,
     for name, version in _versions([doc]).items():
         if name in before and before[name] != version:
             raise ResultsError(f"{head} {name} {version} against {before[name]}")
-    if _machine(meta) != _machine(meta0):
+    if _machine(meta) != _machine(meta0) and not across_machines:
         raise ResultsError(f"{head} they ran on different machines ({_machine(meta)} and "
-                           f"{_machine(meta0)}): their call times do not compare")
+                           f"{_machine(meta0)}): their call times do not compare "
+                           "(--across-machines merges them, each time marked by machine)")
 
 
 def _digest(meta: dict[str, Any]) -> str:
@@ -195,9 +205,21 @@ def _meta(docs: list[dict[str, Any]], parts: list[Path], union: TradeoffSpec,
     return meta
 
 
+def _shared_calls(docs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each point flown on more than one machine, with its median call on each."""
+    calls: dict[str, dict[str, float]] = {}
+    for doc in docs:
+        for case in doc["cases"]:
+            median = (case["solves"].get("call_ms") or case["solves"]["solve_ms"]).get("median")
+            if isinstance(median, (int, float)) and case["solves"]["count"]:
+                calls.setdefault(case["id"], {}).setdefault(_machine(doc["meta"]),
+                                                            float(median))
+    return [{"id": point, "median_call_ms": by} for point, by in calls.items() if len(by) > 1]
+
+
 def _part(doc: dict[str, Any], part: Path, ids: set[str]) -> dict[str, Any]:
     meta = doc["meta"]
-    return {"dir": str(part), "command": meta.get("command"),
+    return {"dir": str(part), "command": meta.get("command"), "machine": _machine(meta),
             "qpbench_commit": meta.get("qpbench_commit"), "start_time": meta.get("start_time"),
             "ran_on": meta["tradeoff"].get("ran_on"), "points": len(ids),
             "cases": sorted(ids)}
