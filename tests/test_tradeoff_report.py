@@ -116,6 +116,23 @@ def test_the_answer_table(tmp_path):
         "| piqp | safe | sparse | 40.00 | none sufficient | - | none sufficient | - |"]
 
 
+def test_a_ladder_whose_decisive_rung_fails_answers_none_before_it_is_all_flown(tmp_path):
+    """The tightest tolerance and the largest budget must be sufficient for any answer: one
+    flown and insufficient settles the ladder at none; a sufficient one settles nothing."""
+    rungs = {"osqp/safe/sparse": {"tolerance": 3, "budget": 3}}
+    cases = [entry("clarabel", "reference", 1e-9),
+             entry("osqp", "tolerance", 1e-9, status="timeout", laps=2),
+             entry("osqp", "budget", 500)]
+    out = results(tmp_path, cases, rungs=rungs)
+    doc = json.loads((out / "results.json").read_text())
+    doc["meta"]["tradeoff"]["spec"].update(tolerances=[0.1, 1e-3, 1e-9], budgets=[5, 50, 500])
+    assert answer_table(groups(doc))[4:-1] == [
+        "| osqp | safe | sparse | 40.00 | none sufficient (1 of 3 rungs flown: the decisive "
+        "one is not) | - | 1 of 3 rungs flown | - |"]
+    del doc["meta"]["tradeoff"]["spec"]["budgets"]  # a grid that does not say: wait for all
+    assert "| 1 of 3 rungs flown | - | 1 of 3 rungs flown | - |" in answer_table(groups(doc))[4]
+
+
 def test_a_ladder_not_all_flown_has_no_answer_yet(tmp_path):
     """An unfinished grid says how far each ladder got; a ladder a solver does not have
     (qpOASES's tolerances) is said so, not 'none sufficient'; a group none of whose

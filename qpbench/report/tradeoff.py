@@ -168,7 +168,10 @@ def answer_table(gs: list[Group]) -> list[str]:
         for axis in ("tolerance", "budget"):
             why = g.unanswered(axis)
             rung = None if why else g.answer(axis)
-            cells += [why or _rung(rung, axis), "-" if why else _cost(g.at(axis, rung))]
+            short = g.unflown(axis) if not why and rung is None else None
+            text = why or _rung(rung, axis) + (f" ({short}: the decisive one is not)"
+                                               if short else "")
+            cells += [text, "-" if why else _cost(g.at(axis, rung))]
         lines.append(f"| {g.solver} | {g.constraints} | {g.form} | {ref} | "
                      + " | ".join(cells) + " |")
     return lines + [""]

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -133,8 +133,11 @@ class Group:
     """Whether the reference's point is in the files (a reference flown may have failed)."""
     planned: dict[str, int] | None = None
     """The rungs the grid flies on each ladder (0: the solver has no such ladder, or the grid
-    flies none of it, ``--ladders``); None in
-    files that do not say."""
+    flies none of it, ``--ladders``); None in files that do not say."""
+    ends: dict[str, float] | None = None
+    """Each ladder's decisive rung, the grid's tightest tolerance and largest budget: every
+    answer needs it sufficient, so where it is flown and is not, the answer is none, whatever
+    the rungs not flown yet; None in files whose grid does not say."""
 
     def axis(self, name: str) -> list[Entry]:
         """The group's points of one ladder, in ladder order."""
@@ -148,12 +151,23 @@ class Group:
     def unanswered(self, name: str) -> str | None:
         """Why ladder ``name`` has no answer yet (not flown, or not all its rungs), else None."""
         want = None if self.planned is None else self.planned.get(name)
-        have = len(self.axis(name))
         if want == 0:
             return "no such ladder in the grid"
-        if want is not None and have < want:
-            return f"{have} of {want} rungs flown"
-        return None
+        short = self.unflown(name)
+        return None if short is None or self.settled(name) else short
+
+    def unflown(self, name: str) -> str | None:
+        """``k of n rungs flown`` while ladder ``name`` has rungs not flown, else None."""
+        want = None if self.planned is None else self.planned.get(name)
+        have = len(self.axis(name))
+        return f"{have} of {want} rungs flown" if want is not None and have < want else None
+
+    def settled(self, name: str) -> bool:
+        """Whether ladder ``name``'s answer is none whatever is not flown yet (:attr:`ends`)."""
+        end = None if self.ends is None else self.ends.get(name)
+        point = None if end is None else self.at(name, end)
+        return point is not None and not sufficient(point, self.reference, self.laps,
+                                                    self.reference_outside)
 
     def answer(self, name: str) -> float | None:
         """The loosest sufficient tolerance, or the smallest sufficient budget."""
@@ -176,10 +190,25 @@ def groups(doc: dict[str, Any]) -> list[Group]:
     for c in cases:
         if c["params"]["axis"] in ("tolerance", "budget") and c["params"]["value"] is not None:
             found.setdefault((c["solver"], c["constraints"], c["params"]["form"]), []).append(c)
+    ends = _ends(doc["meta"]["tradeoff"]["spec"])
     return [Group(s, k, f, last_lap(refs.get(k), laps), pts, laps,
                   excursion(refs[k]) if k in refs else 0.0, k in refs,
-                  None if planned is None else planned.get((s, k, f)))
+                  None if planned is None else planned.get((s, k, f)), ends)
             for (s, k, f), pts in sorted(found.items())]
+
+
+def _ends(spec: dict[str, Any]) -> dict[str, float] | None:
+    """The grid's tightest tolerance and largest budget; None where its ladders are odd."""
+    tolerances, budgets = (spec.get(key) for key in ("tolerances", "budgets"))
+    if not (_numbers(tolerances) and _numbers(budgets)):
+        return None
+    return {"tolerance": float(min(tolerances)), "budget": float(max(budgets))}
+
+
+def _numbers(values: Any) -> TypeGuard[list[float]]:
+    """Whether ``values`` is a list of one number or more (no booleans)."""
+    return isinstance(values, list) and bool(values) and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in values)
 
 
 def _planned(rungs: Any) -> dict[tuple[str, str, str], dict[str, int]] | None:
