@@ -66,20 +66,25 @@ def lap_vs_ladder(gs: list[Group], axis: str, path: Path) -> Path:
 
 
 def pareto(gs: list[Group], path: Path) -> Path:
-    """Every point's last lap against its p99 call; the front of those no other beats."""
+    """Every point's last lap against its p99 call, and the fronts of those none beats.
+
+    One front per constraint form: each form is its own problem, with its own reference.
+    """
     fig = blank_figure(7.0, 4.5)
     ax = fig.subplots()
-    every: list[tuple[float, float]] = []
+    every: dict[str, list[tuple[float, float]]] = {}
     for g in gs:
         pts = [(x, y) for x, y in ((call(e, "p99"), last_lap(e, g.laps)) for e in g.points)
                if x is not None and y is not None]
-        every += pts
+        every.setdefault(g.constraints, []).extend(pts)
         if pts:
             ax.scatter([x for x, _ in pts], [y for _, y in pts], s=18,
                        label=f"{g.solver} ({g.constraints})")
-    front = front_of(every)
-    if front:
-        ax.step(*zip(*front), where="post", color="k", lw=1, label="Pareto front")
+    for number, (constraints, pts) in enumerate(sorted(every.items())):
+        front = front_of(pts)
+        if front:
+            ax.step(*zip(*front), where="post", color="k", lw=1,
+                    ls=("-", "--", ":")[number % 3], label=f"Pareto front ({constraints})")
     _references(ax, gs)
     ax.set_xscale("log")
     ax.set_xlabel("p99 backend call (ms)")
