@@ -85,12 +85,10 @@ OWN_FORM = [(s, f) for s, f in (("daqp", "condensed"), ("hpipm", "stagewise"),
                                  ("qpoases", "condensed")) if s in available()]
 
 
-@pytest.mark.parametrize(("name", "form_name"), OWN_FORM)
-def test_the_structure_exploiting_backends_take_their_budget_too(name, form_name):
-    """DAQP's and qpOASES's working-set changes, HPIPM's iterations, capped at one on an MPC
-    step (a short horizon: qpOASES is dense) that each solves in more."""
+def mpc_step():
+    """An MPC step of the paper track, safe form (a short horizon: qpOASES is dense): the
+    sparse QP and its update."""
     from qpbench.control.scenario import ConstraintForm, World
-    from qpbench.solvers.forms import build_form
     from qpbench.world.track_file import load_track
 
     world = World(load_track("paper"), horizon=6, safe_set_points=12)
@@ -98,8 +96,17 @@ def test_the_structure_exploiting_backends_take_their_budget_too(name, form_name
     f = world.mpc(tube)
     params = world.mpc_parameters(f, tube)
     params.reset()
-    update = params.write(world.lqr_lap.log.x[40], None)[0]
-    form = build_form(form_name, f.qp)
+    return f.qp, params.write(world.lqr_lap.log.x[40], None)[0]
+
+
+@pytest.mark.parametrize(("name", "form_name"), OWN_FORM)
+def test_the_structure_exploiting_backends_take_their_budget_too(name, form_name):
+    """DAQP's and qpOASES's working-set changes, HPIPM's iterations, capped at one on an MPC
+    step that each solves in more."""
+    from qpbench.solvers.forms import build_form
+
+    qp, update = mpc_step()
+    form = build_form(form_name, qp)
     own = form.update(update)
     cls = backend_class(name)
     assert ITERATION_SETTINGS[cls.solver] in cls.effective_settings(budget_profile(1), {})
@@ -259,20 +266,13 @@ def test_the_grid_over_forms_flies_each_solver_on_the_forms_it_takes():
 def test_proxqps_budget_caps_its_outer_iterations_and_the_grid_says_so():
     """ProxQP's max_iter counts outer iterations; the iterations it reports are inner ones,
     more than the budget on an MPC step (so the report reads no budget off them)."""
-    from qpbench.control.scenario import ConstraintForm, World
     from qpbench.run.tradeoff import budget_units
-    from qpbench.world.track_file import load_track
 
     if "proxsuite" not in available():
         pytest.skip("needs proxsuite")
     assert set(budget_units(("proxsuite", "piqp", "osqp"))) == {"proxsuite"}
-    world = World(load_track("paper"), horizon=6, safe_set_points=12)
-    tube = ConstraintForm.named("safe")
-    f = world.mpc(tube)
-    params = world.mpc_parameters(f, tube)
-    params.reset()
-    update = params.write(world.lqr_lap.log.x[40], None)[0]
-    capped = make_backend("proxsuite", f.qp, mode="cold", profile=budget_profile(1))
+    qp, update = mpc_step()
+    capped = make_backend("proxsuite", qp, mode="cold", profile=budget_profile(1))
     result = capped.solve(update, None)
     assert result.status is Status.MAX_ITER and result.iterations > 1
 
