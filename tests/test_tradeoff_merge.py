@@ -155,6 +155,18 @@ def test_parts_of_two_machines_merge_when_asked_with_each_machine_said(tmp_path)
     assert "Call times from more than one machine" in text and "on Another CPU" in text
 
 
+def test_a_solver_version_differing_from_any_earlier_part_is_refused(tmp_path):
+    a = part(tmp_path / "a", spec_of())
+    b = part(tmp_path / "b", spec_of(budgets=(10,)))
+    c = part(tmp_path / "c", spec_of(budgets=(20,)))
+    for path, version in ((b, "1.1.3"), (c, "1.2.0")):  # the first part has no OSQP
+        doc = json.loads((path / "results.json").read_text())
+        doc["meta"]["solver_versions"]["osqp"] = version
+        (path / "results.json").write_text(json.dumps(doc))
+    with pytest.raises(ResultsError, match="it flew osqp 1.2.0, an earlier part 1.1.3"):
+        merge_tradeoffs([a, b, c], tmp_path / "m", ["merge"])
+
+
 def test_a_point_flown_differently_by_two_parts_is_refused(tmp_path):
     a = part(tmp_path / "a", spec_of())
     b = part(tmp_path / "b", spec_of(budgets=(10,)))

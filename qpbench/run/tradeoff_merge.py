@@ -57,8 +57,10 @@ def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str],
     """
     docs = [load_results(part) for part in parts]
     specs = [_spec(doc, part) for doc, part in zip(docs, parts, strict=True)]
-    for doc, spec, part in zip(docs[1:], specs[1:], parts[1:], strict=True):
-        _check_agree(docs[0], specs[0], parts[0], doc, spec, part, across_machines)
+    for number in range(1, len(docs)):
+        _check_agree(docs[0], specs[0], parts[0], docs[number], specs[number], parts[number],
+                     across_machines)
+        _check_versions(docs[:number], docs[number], parts[number])
     union = _union(specs)
     points = plan_points(union)
     cases, taken = _cases(docs, parts)
@@ -95,7 +97,7 @@ def _spec(doc: dict[str, Any], part: Path) -> TradeoffSpec:
 def _check_agree(first: dict[str, Any], spec0: TradeoffSpec, part0: Path,
                  doc: dict[str, Any], spec: TradeoffSpec, part: Path,
                  across_machines: bool) -> None:
-    """Refuse a part that does not share ``first``'s world, rules, versions and machine."""
+    """Refuse a part that does not share ``first``'s world, rules, qpbench and machine."""
     head = f"cannot merge '{part}' with '{part0}':"
     for name in AGREE:
         if getattr(spec, name) != getattr(spec0, name):
@@ -110,14 +112,19 @@ def _check_agree(first: dict[str, Any], spec0: TradeoffSpec, part0: Path,
     if meta.get("qpbench_version") != meta0.get("qpbench_version"):
         raise ResultsError(f"{head} qpbench {meta.get('qpbench_version')} against "
                            f"{meta0.get('qpbench_version')}")
-    before = _versions([first])
-    for name, version in _versions([doc]).items():
-        if name in before and before[name] != version:
-            raise ResultsError(f"{head} {name} {version} against {before[name]}")
     if _machine(meta) != _machine(meta0) and not across_machines:
         raise ResultsError(f"{head} they ran on different machines ({_machine(meta)} and "
                            f"{_machine(meta0)}): their call times do not compare "
                            "(--across-machines merges them, each time marked by machine)")
+
+
+def _check_versions(before: list[dict[str, Any]], doc: dict[str, Any], part: Path) -> None:
+    """Refuse a part whose solver versions differ from any earlier part's."""
+    known = _versions(before)
+    for name, version in _versions([doc]).items():
+        if name in known and known[name] != version:
+            raise ResultsError(f"cannot merge '{part}': it flew {name} {version}, an earlier "
+                               f"part {known[name]}")
 
 
 def _digest(meta: dict[str, Any]) -> str:
