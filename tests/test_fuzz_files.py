@@ -296,5 +296,6 @@ def test_tradeoff_files(capsys, monkeypatch, tradeoff_parts, data):
         (Path(tmp) / "b" / name).write_bytes(mutated)
         a, b = str(Path(tmp) / "a"), str(Path(tmp) / "b")
         run(capsys, ["merge", a, b, "--out", str(Path(tmp) / "m")])
+        run(capsys, ["merge", a, b, "--out", str(Path(tmp) / "m2"), "--across-machines"])
         run(capsys, ["report", b])
         run(capsys, ["tradeoff", "--resume", b])

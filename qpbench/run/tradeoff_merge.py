@@ -218,7 +218,8 @@ def _shared_calls(docs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for doc in docs:
         for case in doc["cases"]:
             median = (case["solves"].get("call_ms") or case["solves"]["solve_ms"]).get("median")
-            if isinstance(median, (int, float)) and case["solves"]["count"]:
+            if isinstance(median, (int, float)) and 0 <= median < float("inf") and \
+                    case["solves"]["count"]:
                 calls.setdefault(case["id"], {}).setdefault(_machine(doc["meta"]),
                                                             float(median))
     return [{"id": point, "median_call_ms": by} for point, by in calls.items() if len(by) > 1]
@@ -228,8 +229,13 @@ def _part(doc: dict[str, Any], part: Path, ids: set[str]) -> dict[str, Any]:
     meta = doc["meta"]
     return {"dir": str(part), "command": meta.get("command"), "machine": _machine(meta),
             "qpbench_commit": meta.get("qpbench_commit"), "start_time": meta.get("start_time"),
-            "ran_on": meta["tradeoff"].get("ran_on"), "points": len(ids),
+            "ran_on": _text(meta["tradeoff"].get("ran_on")), "points": len(ids),
             "cases": sorted(ids)}
+
+
+def _text(value: Any) -> str | None:
+    """A part's stored text, or None where it is not text (the file is anyone's)."""
+    return value if isinstance(value, str) else None
 
 
 def _has_tables(part: Path) -> bool:
