@@ -34,7 +34,7 @@ from qpbench.errors import ResultsError
 from qpbench.results.files import ResultsWriter, load_results, read_tables
 from qpbench.run.summary import SOLVES_COLUMNS
 from qpbench.run.tradeoff import LADDERS, TradeoffSpec, budget_units, plan_points
-from qpbench.run.tradeoff_run import planned_rungs
+from qpbench.run.tradeoff_run import planned_rungs, spec_in
 
 AGREE = ("track", "laps", "horizon", "safe_set_points", "reference", "on_failure", "quick")
 """The grid's values every part must share (the rest of the grid is united)."""
@@ -56,7 +56,7 @@ def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str],
 
     """
     docs = [load_results(part) for part in parts]
-    specs = [_spec(doc, part) for doc, part in zip(docs, parts, strict=True)]
+    specs = [spec_in(doc["meta"], part, "to merge") for doc, part in zip(docs, parts, strict=True)]
     for number in range(1, len(docs)):
         _check_agree(docs[0], specs[0], parts[0], docs[number], specs[number], parts[number],
                      across_machines)
@@ -84,14 +84,6 @@ def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str],
                       {k: v for k, v in traces.items() if k.rsplit("/", 2)[0] in ids})
     writer.save()
     return writer
-
-
-def _spec(doc: dict[str, Any], part: Path) -> TradeoffSpec:
-    info = doc["meta"].get("tradeoff")
-    if not isinstance(info, dict) or "spec" not in info:
-        raise ResultsError(f"'{part}' holds no tradeoff (its results are another command's): "
-                           "merge combines tradeoff maps")
-    return TradeoffSpec.from_data(info["spec"], str(part / "results.json"))
 
 
 def _check_agree(first: dict[str, Any], spec0: TradeoffSpec, part0: Path,

@@ -57,14 +57,22 @@ def stored_spec(out: Path) -> tuple[TradeoffSpec, dict[str, dict[str, Any]]]:
     from qpbench.results.files import load_results
 
     meta = load_results(out)["meta"]
-    info = meta.get("tradeoff")
-    if not isinstance(info, dict) or "spec" not in info:
-        raise ResultsError(f"'{out}' holds no tradeoff to resume (its results are another "
-                           "command's)")
-    settings = info.get("settings", {})
+    spec = spec_in(meta, out, "to resume")
+    settings = meta["tradeoff"].get("settings", {})
     if not isinstance(settings, dict) or any(not isinstance(v, dict) for v in settings.values()):
         raise ResultsError(f"'{out}': its tradeoff's settings are damaged")
-    return TradeoffSpec.from_data(info["spec"], str(out / "results.json")), settings
+    return spec, settings
+
+
+def spec_in(meta: dict[str, Any], out: Path, purpose: str) -> TradeoffSpec:
+    """The tradeoff grid stored in a run's metadata, or one line why there is none."""
+    from qpbench.errors import ResultsError
+
+    info = meta.get("tradeoff")
+    if not isinstance(info, dict) or "spec" not in info:
+        raise ResultsError(f"'{out}' holds no tradeoff {purpose} (its results are another "
+                           "command's)")
+    return TradeoffSpec.from_data(info["spec"], str(out / "results.json"))
 
 
 def tradeoff_command(spec: TradeoffSpec, out: Path, argv: list[str], how: Execution,
