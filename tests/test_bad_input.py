@@ -8,6 +8,8 @@ import pytest
 from qpbench.cli.main import main
 
 TRACK_HEAD = 'name = "t"\nwidth = 10\nheight = 10\n'
+BIG_CIRCLE = TRACK_HEAD + "[[segments]]\nradius = 100.0\nangle = 360.0\n"
+"""A circle of 200 m across: its tube's outer edge is 205 m from the start."""
 
 
 def track_file(tmp_path, text):
@@ -61,6 +63,9 @@ CASES = [
     (lambda t: ["--track", track_file(t, TRACK_HEAD + "colour = 1\n[[segments]]\n"
                                       "length = 1\n")], "unknown key"),
     (lambda t: ["--track", track_file(t, TRACK_HEAD)], "'segments' must be a non-empty"),
+    (lambda t: ["--track", track_file(t, BIG_CIRCLE)], "outside the model's state box"),
+    (lambda t: ["tradeoff", "--solvers", "piqp", "--track", track_file(t, BIG_CIRCLE)],
+     "its tube reaches 205 m from the start along y"),
     (lambda t: ["replay", str(t / "none.npz")], "no such trace file"),
     (lambda t: ["replay", trace_file(t, "empty")], "not a readable trace file"),
     (lambda t: ["replay", trace_file(t, "pickle")], "not a readable trace file"),

@@ -87,7 +87,7 @@ def _solves_file(out: Path) -> Path:
 def _track(meta: dict[str, Any], cases: list[dict[str, Any]], out: Path) -> Track:
     """The run's track: as stored in its metadata, else the first case's by name."""
     if "track" in meta:
-        return parse_track(meta["track"], f"'{out / 'results.json'}' (meta.track)")
+        return parse_track(meta["track"], f"'{out / 'results.json'}' (meta.track)", flown=False)
     if not cases:
         raise ResultsError(f"'{out / 'results.json'}' names no track: no case, no meta.track")
     return load_track(cases[0]["track"])

@@ -125,6 +125,25 @@ def closure_gap(track: Track) -> tuple[float, float]:
     return float(np.linalg.norm(starts.end_p)), angle
 
 
+def tube_reach(track: Track, samples: int = 20_000) -> np.ndarray:
+    """How far the tube reaches from the origin along x, y and z (3,), m, from above.
+
+    Its corners ``c(s) +- w/2 e_l(s) +- h/2 e_n(s)`` sampled at ``samples`` path lengths
+    ``h`` apart, plus what they can move between samples: a corner moves at most
+    ``1 + (w/2 + h/2) / r_min`` metres per metre of path (the frame turns at 1/r on an arc
+    of radius r), so no point of the tube lies more than half that times ``h`` beyond the
+    sampled reach.
+    """
+    radii = [abs(seg.radius) for seg in track.segments if seg.is_arc]
+    rate = 1.0 + (track.half_width + track.half_height) / min(radii, default=np.inf)
+    spacing = track.length / samples
+    c, theta, phi = Centreline(track).evaluate(np.arange(samples) * spacing)
+    frame = frames(theta, phi)
+    corners = (np.abs(c) + track.half_width * np.abs(frame[:, :, 1])
+               + track.half_height * np.abs(frame[:, :, 2]))
+    return corners.max(axis=0) + rate * spacing / 2
+
+
 class Centreline:
     """The exact centreline of a track and the exact map ``(s, e_l, e_n) -> p``."""
 

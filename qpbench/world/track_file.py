@@ -4,7 +4,9 @@ A track file has a ``width``, a ``height``, an optional ``name`` and an array of
 ``segments``. A segment is a straight (``length``) or an arc (``radius``, nonzero,
 positive to the left or up, with ``length`` or ``angle`` in degrees), with
 ``vertical = true`` for arcs that curve up or down. A parsed track must close on itself,
-checked on its centreline (:func:`qpbench.world.geometry.closure_gap`); every broken rule
+checked on its centreline (:func:`qpbench.world.geometry.closure_gap`), and its tube must
+lie inside the model's state box (:data:`qpbench.world.drone.STATE_BOUND`, 200 m from
+the start along each axis; :func:`qpbench.world.geometry.tube_reach`); every broken rule
 is a :class:`~qpbench.errors.TrackError` of one line naming the file, the segment and
 the rule.
 """
@@ -20,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from qpbench.errors import TrackError
-from qpbench.world.geometry import closure_gap
+from qpbench.world.drone import POSITION, STATE_BOUND
+from qpbench.world.geometry import closure_gap, tube_reach
 from qpbench.world.track import Segment, Track
 from qpbench.world.values import finite_number
 
@@ -93,10 +96,12 @@ def _read_track_text(name_or_path: str) -> tuple[str, str]:
         raise TrackError(f"track {label}: cannot read: not UTF-8 text") from None
 
 
-def parse_track(data: dict[str, Any], label: str = "<data>") -> Track:
+def parse_track(data: dict[str, Any], label: str = "<data>", flown: bool = True) -> Track:
     """Build and validate a :class:`Track` from parsed TOML (or JSON) data.
 
-    The data is untrusted: anything but a valid track is a :class:`TrackError`.
+    The data is untrusted: anything but a valid track is a :class:`TrackError`. A track
+    only drawn (``flown`` false: a report of laps flown before the state-box rule) may
+    leave the state box.
     """
     if not isinstance(data, dict):
         raise TrackError(f"track {label}: must be a table, got {type(data).__name__}")
@@ -122,6 +127,8 @@ def parse_track(data: dict[str, Any], label: str = "<data>") -> Track:
     )
     track = Track(name, width, height, segments)
     _check_closure(track, f"track {label}")
+    if flown:
+        _check_state_box(track, f"track {label}")
     return track
 
 
@@ -177,6 +184,24 @@ def _positive_length(raw: dict[str, Any], where: str) -> float:
     if length <= 0:
         raise TrackError(f"{where}: 'length' must be positive, got {length:g}")
     return length
+
+
+def _check_state_box(track: Track, where: str) -> None:
+    """The tube must lie inside the state box, which bounds every MPC and LMPC plan.
+
+    Past it the box, not the tube, would hold the drone, and a plan that must cross it has
+    no feasible QP: the drone would stop at the box (a lap that stalls), not race.
+    """
+    bound = STATE_BOUND[POSITION]
+    with np.errstate(all="ignore"):  # a reach that overflows is inf or NaN: it fails below
+        reach = tube_reach(track)
+    if not np.all(reach <= bound):  # NaN fails too
+        axis = int(np.argmax(np.nan_to_num(reach - bound, nan=np.inf)))  # the furthest out
+        raise TrackError(
+            f"{where}: its tube reaches {reach[axis]:.4g} m from the start along "
+            f"{'xyz'[axis]}, outside the model's state box (|x|, |y|, |z| <= "
+            f"{bound[axis]:g} m), which bounds every MPC and LMPC plan"
+        )
 
 
 def _check_closure(track: Track, where: str) -> None:

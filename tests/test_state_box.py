@@ -1,0 +1,87 @@
+"""A track's tube must lie inside the model's state box, which bounds every MPC and LMPC
+plan (|x|, |y|, |z| <= 200 m): a track past it is refused when loaded, not flown into a
+lap that stalls at the box."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from qpbench.errors import TrackError
+from qpbench.world.geometry import tube_reach
+from qpbench.world.track_file import load_track, parse_track
+
+SAMPLES = 20_000
+"""The samples of :func:`tube_reach`'s default."""
+
+
+def circle(radius: float, width: float, height: float, vertical: bool = False) -> dict:
+    """A circle through the start, in two halves, as a track file's data."""
+    half = {"radius": radius, "angle": 180.0, "vertical": vertical}
+    return {"name": "c", "width": width, "height": height, "segments": [half, dict(half)]}
+
+
+def circle_reach(radius: float, width: float, height: float) -> np.ndarray:
+    """The exact reach of a horizontal circle's tube: its centre is (0, r), its outer edge
+    r + w/2 from the centre, its height h/2 either side."""
+    return np.array([radius + width / 2, 2 * radius + width / 2, height / 2])
+
+
+def slack(radius: float, width: float, height: float) -> float:
+    """How far above the exact reach :func:`tube_reach` may sit (its docstring)."""
+    rate = 1 + (width / 2 + height / 2) / radius
+    return rate * (2 * math.pi * radius / SAMPLES) / 2
+
+
+tubes = st.tuples(st.floats(8.0, 200.0), st.floats(0.5, 15.0), st.floats(0.5, 15.0)).filter(
+    lambda t: t[0] > max(t[1], t[2]) / 2)
+
+
+@settings(max_examples=60, deadline=None)
+@given(tubes)
+def test_reach_bounds_the_tube_from_above_and_tightly(tube):
+    radius, width, height = tube
+    reach = tube_reach(parse_track(circle(*tube), flown=False))
+    exact = circle_reach(*tube)
+    assert np.all(reach >= exact - 1e-9)
+    assert np.all(reach <= exact + slack(*tube) + 1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(tubes)
+def test_a_track_is_refused_exactly_when_its_tube_leaves_the_box(tube):
+    radius, width, height = tube
+    outer = circle_reach(*tube)[1]
+    if outer > 200.0:
+        with pytest.raises(TrackError) as info:
+            parse_track(circle(*tube), "'c.toml'")
+        message = str(info.value)
+        assert message.startswith("track 'c.toml': its tube reaches ") and "\n" not in message
+        assert "along y, outside the model's state box (|x|, |y|, |z| <= 200 m)" in message
+    elif outer + slack(*tube) <= 200.0:
+        parse_track(circle(*tube))  # inside, with the bound's own slack to spare
+
+
+@pytest.mark.parametrize(("radius", "refused"), [(90.0, False), (100.0, True)])
+def test_a_vertical_loop_is_held_to_the_box_along_z(radius, refused):
+    data = circle(radius, 10.0, 10.0, vertical=True)  # up through a loop: z reaches 2r + 5
+    if refused:
+        with pytest.raises(TrackError, match="reaches 205 m from the start along z"):
+            parse_track(data)
+    else:
+        assert tube_reach(parse_track(data))[2] == pytest.approx(185.0, abs=0.1)
+
+
+def test_bundled_tracks_lie_inside_the_box():
+    for name in ("paper", "loop"):
+        assert np.all(tube_reach(load_track(name)) <= 200.0)
+
+
+def test_a_stored_track_past_the_box_is_still_drawn():
+    """A report reads the track of laps flown before the rule (``flown`` false)."""
+    track = parse_track(circle(150.0, 15.0, 15.0), flown=False)
+    assert tube_reach(track)[1] == pytest.approx(307.5, abs=0.1)
+    with pytest.raises(TrackError, match="307.5 m from the start along y"):
+        parse_track(circle(150.0, 15.0, 15.0))
