@@ -50,6 +50,8 @@ def results(tmp_path, cases, laps=LAPS, rungs=None, points=None):
 def test_the_margins_of_a_sufficient_point():
     assert sufficient(entry("osqp", "tolerance", 0.1, last=REF * 1.01), REF, LAPS)
     assert sufficient(entry("osqp", "tolerance", 0.1, last=REF * 0.99), REF, LAPS)
+    # one-sided: a faster lap is no loss (an exact active-set solver's vertex, not noise)
+    assert sufficient(entry("osqp", "tolerance", 0.1, last=REF * 0.95), REF, LAPS)
     assert not sufficient(entry("osqp", "tolerance", 0.1, last=REF * 1.0101), REF, LAPS)
     assert sufficient(entry("osqp", "tolerance", 0.1, outside=0.1), REF, LAPS)
     assert not sufficient(entry("osqp", "tolerance", 0.1, outside=0.1001), REF, LAPS)

@@ -86,8 +86,10 @@ def _head(doc: dict[str, Any]) -> list[str]:
              f"K_SS = {spec['safe_set_points']}, on failure `{spec['on_failure']}`, run on "
              f"{info['ran_on']} ({meta['machine']['cpu']}).",
              "", f"Reference: `{ref['solver']}` at profile `{ref['profile']}`: {ref['why']}.",
-             "", f"A point is sufficient when its last lap is within {LAP_MARGIN:.0%} of the "
-             f"reference's and no lap goes more than {TUBE_MARGIN_M} m farther outside the "
+             "", f"A point is sufficient when its last lap is at most {LAP_MARGIN:.0%} slower "
+             "than the reference's (a faster one is no loss: LMPC's minimiser is not "
+             "unique, and exact solvers learn laps apart) and no lap goes more than "
+             f"{TUBE_MARGIN_M} m farther outside the "
              "tube than the reference's farthest (0 m in the safe form; the paper form's "
              "soft tube lets even exact laps out); "
              "the loosest sufficient tolerance is the loosest at which every tighter one is "

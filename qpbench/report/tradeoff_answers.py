@@ -1,8 +1,9 @@
 """The tradeoff's answers, read from its results: how loose, how few iterations, at what cost.
 
 A point is *sufficient* when its case ended ``ok`` with every lap flown and completed, its
-last lap within :data:`LAP_MARGIN` of the exact reference's last lap (same constraint
-form; one reference serves every QP form, which pose one problem), and no lap more than
+last lap at most :data:`LAP_MARGIN` slower than the exact reference's last lap (same
+constraint form; one reference serves every QP form, which pose one problem), and no lap
+more than
 :data:`TUBE_MARGIN_M` farther outside the tube than the reference's farthest. The loosest
 sufficient tolerance is the loosest rung at which that point and every tighter one are
 sufficient; the smallest sufficient budget is the smallest at which that point and every
@@ -23,7 +24,12 @@ from typing import Any, TypeGuard
 import numpy as np
 
 LAP_MARGIN = 0.01
-"""Largest share by which a sufficient point's last lap may differ from the reference's."""
+"""Largest share by which a sufficient point's last lap may be slower than the reference's.
+
+One-sided: a faster lap is no loss. LMPC's minimiser is not unique, so exact solvers learn
+laps a few per cent apart (README, Forms), and an exact active-set solver's faster lap
+judged against an interior-point reference is a difference of optimal vertices, not of
+accuracy; what a loose answer could gain by cutting the tube, the tube margin judges."""
 TUBE_MARGIN_M = 0.1
 """Farthest a sufficient point's drone may go outside the tube beyond the reference's own
 largest excursion, in metres (the safe form's reference never leaves the tube, so there it
@@ -51,13 +57,13 @@ def sufficient(entry: Entry, reference: float | None, laps: int,
                reference_outside: float = 0.0) -> bool:
     """Whether a point keeps the closed loop within the margins of the reference.
 
-    Its last lap within :data:`LAP_MARGIN` of the reference's, and no lap more than
+    Its last lap at most :data:`LAP_MARGIN` slower than the reference's, and no lap more than
     :data:`TUBE_MARGIN_M` farther outside the tube than the reference's farthest.
     """
     lap = last_lap(entry, laps)
     if lap is None or reference is None:
         return False
-    return (abs(lap - reference) <= LAP_MARGIN * reference
+    return (lap - reference <= LAP_MARGIN * reference
             and excursion(entry) <= reference_outside + TUBE_MARGIN_M)
 
 
