@@ -41,8 +41,52 @@ def test_the_grid_is_every_combination(tmp_path):
     assert points[0].id == "mpc/piqp/hot/default/safe/N=10/K=60/laps=1/loop"
 
 
+def test_forms_and_safe_set_laps_are_axes_of_the_grid(tmp_path):
+    text = ("[sweep]\ncontrollers = ['mpc', 'lmpc']\n[grid]\nsolvers = ['daqp', 'piqp']\n"
+            "forms = ['sparse', 'condensed']\nsafe_set_laps = [1, 2]\ntracks = ['loop']\n")
+    ids = [p.case.id for p in load_sweep(sweep_file(tmp_path, text))]
+    mpc = [f"mpc/{s}/hot/default/safe{f}" for s in ("daqp", "piqp") for f in ("", "/condensed")]
+    lmpc = [f"lmpc/{s}/hot/default/safe{f}{L}" for s in ("daqp", "piqp")
+            for f in ("", "/condensed") for L in ("", "/L2")]
+    assert ids == mpc + lmpc  # MPC has no safe set: one point per form, not per laps
+
+
+def test_a_swept_form_is_flown_on_that_form():
+    """DAQP takes the condensed form only: a sweep without the axis could not fly it."""
+    points = {p.case.form: p for p in load_sweep_text(
+        "[grid]\nsolvers = ['daqp']\nforms = ['sparse', 'condensed']\nhorizon = [10]\n"
+        "tracks = ['loop']\n")}
+    flown = {form: sweep.run_point(point, {}).entry for form, point in points.items()}
+    assert flown["sparse"]["status"] == "unsupported"
+    assert "takes condensed" in flown["sparse"]["error"]
+    condensed = flown["condensed"]
+    assert condensed["status"] == "ok" and condensed["form"] == "condensed"
+    assert condensed["id"] == "mpc/daqp/hot/default/safe/condensed/N=10/K=60/laps=1/loop"
+    assert condensed["solves"]["form_ms"]["median"] > 0  # the condensing, timed apart
+
+
+def test_the_sweep_figures_keep_forms_and_safe_set_laps_apart():
+    from qpbench.report.sweep_section import _case_name
+    case = {"controller": "lmpc", "solver": "piqp", "mode": "hot", "profile": "default",
+            "constraints": "safe", "form": "condensed", "safe_set_laps": 4}
+    assert _case_name(case) == "lmpc/piqp/hot/default/safe/condensed/L4"
+    assert _case_name({**case, "form": "sparse", "safe_set_laps": 1}) == \
+        "lmpc/piqp/hot/default/safe"
+
+
+def load_sweep_text(text):
+    import tempfile
+    from pathlib import Path
+    with tempfile.TemporaryDirectory() as tmp:
+        return load_sweep(sweep_file(Path(tmp), text))
+
+
 @pytest.mark.parametrize(("text", "message"), [
     ("[grid]\nsolvers = ['piqp']\nhorizon = [0]\n", "at least 1"),
+    ("[grid]\nsolvers = ['piqp']\nforms = ['dense']\n", "unknown form 'dense'"),
+    ("[grid]\nsolvers = ['piqp']\nsafe_set_laps = [0]\n", "at least 1"),
+    ("[grid]\nsolvers = ['piqp']\nsafe_set_laps = [64]\nsafe_set_points = [200]\n",
+     "makes more than 10000 safe-set points"),
     ("[grid]\nsolvers = ['piqp']\nhorizon = ['ten']\n", "list of ints"),
     ("[grid]\nsolvers = ['nope']\n", "unknown solver 'nope'"),
     ("[grid]\nsolvers = ['piqp']\nmodes = ['lukewarm']\n", "unknown mode 'lukewarm'"),

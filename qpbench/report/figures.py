@@ -134,9 +134,10 @@ def performance_profile(tau: list[float], shares: dict[str, list[float]], path: 
 
 def sweep_plot(param: str, series: dict[str, list[tuple[float, float, float]]],
                path: Path) -> Path:
-    """Median backend call and last lap time against a swept parameter, one line per series.
+    """Median solver time a step and last lap time against a swept parameter.
 
-    ``series`` maps a label to ``(value, median call ms, last lap s)`` points.
+    One line per series: ``series`` maps a label to ``(value, median call (+ form) ms,
+    last lap s)`` points.
     """
     fig = blank_figure(7.5, 6.0)
     top, bottom = fig.subplots(2, 1, sharex=True)
@@ -145,7 +146,7 @@ def sweep_plot(param: str, series: dict[str, list[tuple[float, float, float]]],
         x = [p[0] for p in points]
         top.plot(x, [p[1] for p in points], marker="o", lw=1.2, label=label)
         bottom.plot(x, [p[2] for p in points], marker="o", lw=1.2, label=label)
-    top.set_ylabel("median call (ms)")
+    top.set_ylabel("median call + form (ms)")
     top.set_yscale("log")
     bottom.set_ylabel("last lap (s)")
     bottom.set_xlabel(param)

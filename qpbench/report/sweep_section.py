@@ -10,7 +10,11 @@ from qpbench.report import figures
 
 def sweep_section(meta: dict[str, Any], cases: list[dict[str, Any]], fig_dir: Path,
                    out: Path) -> list[str]:
-    """Plots of solve time and lap time against every parameter the sweep varied."""
+    """Plots of solve time and lap time against every parameter the sweep varied.
+
+    A case on the condensed or stage-wise form is timed with the form's work around its
+    call (``step_ms``), as everywhere in the report.
+    """
     swept = [c for c in cases if "params" in c and c["laps"]]
     if "sweep" not in meta or not swept:
         return []
@@ -26,13 +30,28 @@ def sweep_section(meta: dict[str, Any], cases: list[dict[str, Any]], fig_dir: Pa
         series: dict[str, list[tuple[float, float, float]]] = {}
         for c in swept:
             others = {k: v for k, v in c["params"].items() if k != param}
-            label = "/".join(str(c[k]) for k in ("controller", "solver", "mode", "profile",
-                                                  "constraints") if c[k]) + \
+            label = _case_name(c) + \
                 "".join(f" {k}={v}" for k, v in others.items() if k != "track")
-            median = c["solves"].get("call_ms", {}).get("median") or float("nan")
+            solves = c["solves"]
+            median = (solves.get("step_ms") or solves.get("call_ms") or {}).get("median") \
+                or float("nan")
             series.setdefault(label, []).append(
                 (c["params"][param], median, c["laps"][-1]["lap_time_s"]))
         path = figures.sweep_plot(param, series, fig_dir / f"sweep_{param}.png")
         lines += ["", f"![Solve time and lap time against {param}]"
                   f"({path.relative_to(out).as_posix()})"]
     return lines + [""]
+
+
+def _case_name(case: dict[str, Any]) -> str:
+    """The case apart from its swept numbers.
+
+    Its controller, solver, mode, profile and constraints, and its QP form and safe-set
+    laps where they are not the paper's.
+    """
+    parts = [case.get(k) for k in ("controller", "solver", "mode", "profile", "constraints")]
+    if case.get("form") not in (None, "sparse"):
+        parts.append(case["form"])
+    if case.get("safe_set_laps") not in (None, 1):
+        parts.append(f"L{case['safe_set_laps']}")
+    return "/".join(str(p) for p in parts if p)

@@ -11,14 +11,18 @@ A sweep file (TOML) names the grid:
     modes = ["hot"]
     profiles = ["default"]
     constraints = ["safe"]
+    forms = ["sparse"]             # QP forms: each solver flies those it takes
     horizon = [10, 20, 30]         # N
     safe_set_points = [60]         # K_SS
+    safe_set_laps = [1]            # laps in LMPC's safe set
     tracks = ["paper"]             # bundled names or TOML files
     laps = [3]                     # LMPC laps
 
 Every combination is one point (:class:`Point`): one case flown in its own world (track,
-N, K_SS). The file is untrusted input: its size, its keys, the types of its values and
-their ranges are checked before any point is made, and any fault is one line naming it.
+N, K_SS). A form a solver does not take is a point that ends ``unsupported``, as in a
+run; MPC has no safe set, so its points ignore ``safe_set_laps``. The file is untrusted
+input: its size, its keys, the types of its values and their ranges are checked before
+any point is made, and any fault is one line naming it.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from formulations.forms import FORMS
 from qpbench.control.scenario import CONSTRAINTS
 from qpbench.errors import ConfigError
 from qpbench.results.readers import Unreadable, one_line, read_bounded
@@ -43,15 +48,19 @@ else:  # pragma: no cover
 
 
 GRID_KEYS = {"solvers": str, "modes": str, "profiles": str, "constraints": str,
-             "horizon": int, "safe_set_points": int, "tracks": str, "laps": int}
+             "forms": str, "horizon": int, "safe_set_points": int, "safe_set_laps": int,
+             "tracks": str, "laps": int}
 GRID_DEFAULTS = {"modes": list(DEFAULTS.modes), "profiles": list(DEFAULTS.profiles),
-                 "constraints": list(DEFAULTS.constraints), "horizon": [DEFAULTS.horizon],
-                 "safe_set_points": [DEFAULTS.safe_set_points], "tracks": [DEFAULTS.track],
-                 "laps": [DEFAULTS.laps]}
+                 "constraints": list(DEFAULTS.constraints), "forms": list(DEFAULTS.forms),
+                 "horizon": [DEFAULTS.horizon], "safe_set_points": [DEFAULTS.safe_set_points],
+                 "safe_set_laps": [1], "tracks": [DEFAULTS.track], "laps": [DEFAULTS.laps]}
 SWEPT_NUMBERS = ("horizon", "safe_set_points", "laps")
-GRID_LIMITS = {"horizon": 1000, "safe_set_points": 10_000, "laps": 1000}
+GRID_LIMITS = {"horizon": 1000, "safe_set_points": 10_000, "safe_set_laps": 64, "laps": 1000}
 """Largest value of each number in a grid: far past any sensible one (the paper's are 30,
-60 and 30), short of a QP that does not fit in memory."""
+60, 1 and 30; those of ``qpbench run``'s options), short of a QP that does not fit in
+memory."""
+MAX_SAFE_SET_POINTS = GRID_LIMITS["safe_set_points"]
+"""The most points in LMPC's safe set, over its laps (K_SS times the laps)."""
 MAX_GRID_VALUES = 1000
 """Most values one grid key may list."""
 MAX_SWEEP_BYTES = 1 << 20
@@ -131,11 +140,15 @@ def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
     for key, kind in GRID_KEYS.items():
         _check_values(key, kind, grid[key], where)
     for key, allowed in (("modes", MODES), ("profiles", PROFILES),
-                         ("constraints", CONSTRAINTS)):
+                         ("constraints", CONSTRAINTS), ("forms", FORMS)):
         bad = [v for v in grid[key] if v not in allowed]
         if bad:
             raise ConfigError(f"{where}: unknown {key[:-1]} {bad[0]!r} "
                               f"(choose from {', '.join(allowed)})")
+    if max(grid["safe_set_laps"]) * max(grid["safe_set_points"]) > MAX_SAFE_SET_POINTS:
+        raise ConfigError(f"{where}: safe_set_laps {max(grid['safe_set_laps'])} with "
+                          f"safe_set_points {max(grid['safe_set_points'])} makes more than "
+                          f"{MAX_SAFE_SET_POINTS} safe-set points")
     grid["solvers"] = [resolve(s) for s in grid["solvers"]]
     for track in grid["tracks"]:
         load_track(track)  # a bad track is an error now, not in a worker
@@ -174,8 +187,11 @@ def _points(controllers: list[str], grid: dict[str, list[Any]]) -> list[Point]:
         if controller == "lqr":
             points.append(Point(Case("lqr", None, None, None, track, None), track, n, k, 1))
             continue
-        for form, solver, mode, profile in itertools.product(
-                grid["constraints"], grid["solvers"], grid["modes"], grid["profiles"]):
-            case = Case(controller, solver, mode, profile, track, form)
+        safe_set_laps = grid["safe_set_laps"] if controller == "lmpc" else [1]
+        for constraints, solver, mode, profile, form, history in itertools.product(
+                grid["constraints"], grid["solvers"], grid["modes"], grid["profiles"],
+                grid["forms"], safe_set_laps):
+            case = Case(controller, solver, mode, profile, track, constraints, form,
+                        safe_set_laps=history)
             points.append(Point(case, track, n, k, laps if controller == "lmpc" else 1))
     return list(dict.fromkeys(points))
