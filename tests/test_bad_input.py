@@ -10,6 +10,9 @@ from qpbench.cli.main import main
 TRACK_HEAD = 'name = "t"\nwidth = 10\nheight = 10\n'
 BIG_CIRCLE = TRACK_HEAD + "[[segments]]\nradius = 100.0\nangle = 360.0\n"
 """A circle of 200 m across: its tube's outer edge is 205 m from the start."""
+THIN = ('name = "t"\nwidth = 0.9\nheight = 10\n[[segments]]\nradius = 10.0\n'
+        "angle = 360.0\n")
+"""A track narrower than the safe form's two margins of 0.5 m."""
 
 
 def track_file(tmp_path, text):
@@ -66,6 +69,9 @@ CASES = [
     (lambda t: ["--track", track_file(t, BIG_CIRCLE)], "outside the model's state box"),
     (lambda t: ["tradeoff", "--solvers", "piqp", "--track", track_file(t, BIG_CIRCLE)],
      "its tube reaches 205 m from the start along y"),
+    (lambda t: ["--solvers", "piqp", "--track", track_file(t, THIN)], "leaves no tube"),
+    (lambda t: ["tradeoff", "--solvers", "piqp", "--track", track_file(t, THIN)],
+     "track 't' is 0.9 m wide: it leaves no tube"),
     (lambda t: ["replay", str(t / "none.npz")], "no such trace file"),
     (lambda t: ["replay", trace_file(t, "empty")], "not a readable trace file"),
     (lambda t: ["replay", trace_file(t, "pickle")], "not a readable trace file"),

@@ -84,6 +84,7 @@ def load_sweep_text(text):
 @pytest.mark.parametrize(("text", "message"), [
     ("[grid]\nsolvers = ['piqp']\nhorizon = [0]\n", "at least 1"),
     ("[grid]\nsolvers = ['piqp']\nforms = ['dense']\n", "unknown form 'dense'"),
+    ("[grid]\nsolvers = ['piqp']\ntracks = ['thin.toml']\n", "leaves no tube"),
     ("[grid]\nsolvers = ['piqp']\nsafe_set_laps = [0]\n", "at least 1"),
     ("[grid]\nsolvers = ['piqp']\nsafe_set_laps = [64]\nsafe_set_points = [200]\n",
      "makes more than 10000 safe-set points"),
@@ -97,7 +98,10 @@ def load_sweep_text(text):
     ("solvers = 1\n", "needs a [grid] table"),
     ("[grid\n", "not valid TOML"),
 ])
-def test_bad_sweep_files(tmp_path, capsys, text, message):
+def test_bad_sweep_files(tmp_path, capsys, monkeypatch, text, message):
+    monkeypatch.chdir(tmp_path)  # where thin.toml is: a track narrower than the safe tube's
+    (tmp_path / "thin.toml").write_text(  # two margins
+        'width = 0.9\nheight = 10.0\n[[segments]]\nradius = 10.0\nangle = 360.0\n')
     path = sweep_file(tmp_path, text)
     with pytest.raises(QPBenchError) as err:
         load_sweep(path)

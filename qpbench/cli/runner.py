@@ -14,7 +14,7 @@ from qpbench import __version__
 from qpbench.cli import options as opt
 from qpbench.cli.parser import MAX_SAFE_SET_LAPS, MAX_SAFE_SET_POINTS
 from qpbench.cli.progress import OnLap, RunProgress
-from qpbench.control.scenario import CONSTRAINTS, World
+from qpbench.control.scenario import CONSTRAINTS, World, check_tracks
 from qpbench.errors import UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
@@ -79,6 +79,8 @@ def plan(args: argparse.Namespace) -> Plan:
     track = load_track(args.track)
     plant = load_plant(args.plant, DroneModel.paper(), args.plant_file)
     needs_solver = any(c != "lqr" for c in controllers)
+    if needs_solver:  # LQR has no tube
+        check_tracks([track], forms)
     versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
     laps = opt.whole_numbers(args.safe_set_laps, "safe-set-laps", MAX_SAFE_SET_LAPS)
     if max(laps) * args.safe_set_points > MAX_SAFE_SET_POINTS:

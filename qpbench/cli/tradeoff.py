@@ -17,7 +17,7 @@ from typing import Any
 
 from formulations.forms import FORMS
 from qpbench.cli import options as opt
-from qpbench.control.scenario import CONSTRAINTS
+from qpbench.control.scenario import CONSTRAINTS, check_tracks
 from qpbench.errors import UsageError
 from qpbench.report.tradeoff import write_tradeoff_report
 from qpbench.results.outdir import check_dir_target, check_fresh, claim
@@ -178,7 +178,7 @@ def spec_of(args: argparse.Namespace) -> TradeoffSpec:
                             **asdict(DEFAULTS), **(QUICK if args.quick else {})}
     pick = {name: getattr(args, name) if getattr(args, name) is not None else base[name]
             for name in ("track", "laps", "horizon", "safe_set_points", "on_failure")}
-    load_track(pick["track"])  # a bad track is an error now, not in a worker
+    track = load_track(pick["track"])  # a bad track is an error now, not in a worker
     spec = TradeoffSpec(
         solvers=tuple(opt.solvers(args.solvers)),
         tolerances=base["tolerances"] if args.tolerances is None else
@@ -192,4 +192,5 @@ def spec_of(args: argparse.Namespace) -> TradeoffSpec:
         tuple(opt.choices(args.ladders, LADDERS, "ladders")),
         reference=reference_solver(args.reference), quick=args.quick, **pick)
     check_grid(spec)
+    check_tracks([track], spec.constraints)
     return spec

@@ -8,6 +8,7 @@ tube 0.5 m inside the true one and LMPC's cost in steps of lap time.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -100,6 +101,33 @@ class ConstraintForm:
                        TerminalSlack("huber", Q_MU_STEPS * ones, W_MU_LMPC * ones), COST_UNIT,
                        False, SAFE_MARGIN_M)
         raise ConfigError(f"unknown constraints '{name}' (choose from {', '.join(CONSTRAINTS)})")
+
+    def check_track(self, track: Track) -> None:
+        """The form's tube, ``margin`` inside the track's, must be left on both axes.
+
+        Raises
+        ------
+        ConfigError
+            For a track no more than twice the margin wide or high: its every MPC and LMPC
+            QP would ask the drone into an empty tube (a 0.8 m wide track in the safe form
+            failed 262 of 323 solves and stalled).
+
+        """
+        narrowest = min(track.width, track.height)
+        if self.margin > 0 and narrowest <= 2 * self.margin:
+            raise ConfigError(
+                f"the {self.name} constraints keep the drone {self.margin:g} m inside the "
+                f"tube, and track '{track.name}' is {narrowest:g} m "
+                f"{'wide' if track.width <= track.height else 'high'}: it leaves no tube "
+                f"(a track over {2 * self.margin:g} m wide and high, or --constraints paper)")
+
+
+def check_tracks(tracks: Iterable[Track], constraints: Iterable[str]) -> None:
+    """Each track leaves a tube in each constraint form (:meth:`ConstraintForm.check_track`)."""
+    forms = [ConstraintForm.named(name) for name in constraints]
+    for track in tracks:
+        for form in forms:
+            form.check_track(track)
 
 
 class World:

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from formulations.forms import FORMS
-from qpbench.control.scenario import CONSTRAINTS
+from qpbench.control.scenario import CONSTRAINTS, check_tracks
 from qpbench.errors import ConfigError
 from qpbench.results.readers import Unreadable, one_line, read_bounded
 from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case
@@ -113,7 +113,10 @@ def load_sweep(path: Path) -> list[Point]:
         raise ConfigError(f"sweep '{path}': needs a [grid] table and at most a [sweep] table"
                           + (f", not {sorted(unknown)}" if unknown else ""))
     grid = _grid(data["grid"], f"sweep '{path}'")
-    return _points(_controllers(data.get("sweep", {}), f"sweep '{path}'"), grid)
+    controllers = _controllers(data.get("sweep", {}), f"sweep '{path}'")
+    if any(c != "lqr" for c in controllers):  # LQR has no tube
+        check_tracks([load_track(track) for track in grid["tracks"]], grid["constraints"])
+    return _points(controllers, grid)
 
 
 def _controllers(raw: Any, where: str) -> list[str]:

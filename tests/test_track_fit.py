@@ -1,6 +1,9 @@
-"""A track's tube must lie inside the model's state box, which bounds every MPC and LMPC
-plan (|x|, |y|, |z| <= 200 m): a track past it is refused when loaded, not flown into a
-lap that stalls at the box."""
+"""Tracks the experiment cannot fly are refused up front, not flown into laps that stall.
+
+A track's tube must lie inside the model's state box, which bounds every MPC and LMPC plan
+(|x|, |y|, |z| <= 200 m), and the safe form's tube, 0.5 m inside the track's, must be
+left: both are one line and exit code 2 (tests/test_bad_input.py has the command lines).
+"""
 
 import math
 
@@ -9,7 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from qpbench.errors import TrackError
+from qpbench.cli.main import main
+from qpbench.control.scenario import SAFE_MARGIN_M, ConstraintForm
+from qpbench.errors import ConfigError, TrackError
 from qpbench.world.geometry import tube_reach
 from qpbench.world.track_file import load_track, parse_track
 
@@ -85,3 +90,39 @@ def test_a_stored_track_past_the_box_is_still_drawn():
     assert tube_reach(track)[1] == pytest.approx(307.5, abs=0.1)
     with pytest.raises(TrackError, match="307.5 m from the start along y"):
         parse_track(circle(150.0, 15.0, 15.0))
+
+
+def thin(width: float, height: float) -> dict:
+    """A stadium of two 40 m straights and two U-turns of radius 8 m."""
+    return {"name": "thin", "width": width, "height": height,
+            "segments": [{"length": 40.0}, {"radius": 8.0, "angle": 180.0},
+                         {"length": 40.0}, {"radius": 8.0, "angle": 180.0}]}
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.01, 4.0), st.floats(0.01, 4.0))
+def test_the_safe_form_refuses_a_track_that_leaves_it_no_tube(width, height):
+    track = parse_track(thin(width, height))
+    ConstraintForm.named("paper").check_track(track)  # soft rows, no margin: any width
+    safe = ConstraintForm.named("safe")
+    if min(width, height) <= 2 * SAFE_MARGIN_M:
+        with pytest.raises(ConfigError) as info:
+            safe.check_track(track)
+        message = str(info.value)
+        assert "\n" not in message and "track 'thin' is " in message
+        assert "leaves no tube" in message and "--constraints paper" in message
+        assert ("wide" if width <= height else "high") in message
+    else:
+        safe.check_track(track)
+
+
+def test_an_lqr_run_needs_no_tube(tmp_path):
+    path = tmp_path / "thin.toml"
+    path.write_text('name = "thin"\nwidth = 0.8\nheight = 15.0\n'
+                    "[[segments]]\nlength = 40.0\n[[segments]]\nradius = 8.0\nangle = 180.0\n"
+                    "[[segments]]\nlength = 40.0\n[[segments]]\nradius = 8.0\nangle = 180.0\n")
+    assert main(["--controllers", "lqr", "--track", str(path), "-q",
+                 "--out", str(tmp_path / "out")]) == 0
+    assert main(["--controllers", "mpc", "--solvers", "piqp", "--track", str(path),
+                 "--out", str(tmp_path / "out2")]) == 2
+    assert not (tmp_path / "out2").exists()  # refused before anything was written
