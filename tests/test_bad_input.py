@@ -70,6 +70,8 @@ CASES = [
     (lambda t: ["tradeoff", "--solvers", "piqp", "--track", track_file(t, BIG_CIRCLE)],
      "its tube reaches 205 m from the start along y"),
     (lambda t: ["--solvers", "piqp", "--track", track_file(t, THIN)], "leaves no tube"),
+    (["--mpc-lead", "0"], "--mpc-lead: must be a positive finite number, got 0"),
+    (["--mpc-lead", "5000"], "--mpc-lead 5000 m is longer than track 'paper'"),
     (lambda t: ["tradeoff", "--solvers", "piqp", "--track", track_file(t, THIN)],
      "track 't' is 0.9 m wide: it leaves no tube"),
     (lambda t: ["replay", str(t / "none.npz")], "no such trace file"),

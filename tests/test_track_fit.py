@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from qpbench.cli.main import main
-from qpbench.control.scenario import SAFE_MARGIN_M, ConstraintForm
+from qpbench.control.scenario import SAFE_MARGIN_M, ConstraintForm, World
 from qpbench.errors import ConfigError, TrackError
 from qpbench.world.geometry import tube_reach
 from qpbench.world.track_file import load_track, parse_track
@@ -126,3 +126,28 @@ def test_an_lqr_run_needs_no_tube(tmp_path):
     assert main(["--controllers", "mpc", "--solvers", "piqp", "--track", str(path),
                  "--out", str(tmp_path / "out2")]) == 2
     assert not (tmp_path / "out2").exists()  # refused before anything was written
+
+
+TIGHT = {"name": "tight", "width": 15.0, "height": 15.0,
+         "segments": [{"length": 30.0}, {"radius": 7.6, "angle": 180.0},
+                      {"length": 30.0}, {"radius": 7.6, "angle": 180.0}]}
+"""U-turns of radius 7.6 m in a 15 m tube: tighter than the paper's (10 m)."""
+
+
+def test_mpc_stalls_on_tight_u_turns_at_the_papers_lead_and_says_what_to_try():
+    from qpbench.run.cases import Case, RunOptions
+    from qpbench.run.flight import run_case
+
+    track = parse_track(TIGHT)
+    case = Case("mpc", "piqp", "hot", "default", "tight", "safe")
+    at_30 = run_case(World(track), case, RunOptions(laps=1)).entry
+    assert at_30["status"] == "failed" and "stalled" in at_30["error"]
+    assert "leads the drone by 30 m along the centreline (--mpc-lead)" in at_30["error"]
+    at_20 = run_case(World(track, mpc_lead=20.0), case, RunOptions(laps=1)).entry
+    assert at_20["status"] == "ok" and at_20["laps"][0]["max_track_violation_m"] == 0.0
+
+
+@pytest.mark.parametrize("lead", [0.0, -1.0, math.nan, math.inf])
+def test_the_mpc_lead_is_a_positive_distance(lead):
+    with pytest.raises(ConfigError, match="MPC's lead must be a positive number"):
+        World(parse_track(TIGHT), mpc_lead=lead)

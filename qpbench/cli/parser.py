@@ -20,6 +20,7 @@ from qpbench.cli import optimal
 from qpbench.cli import options as opt
 from qpbench.cli.texts import DESCRIPTION, EPILOG, RUN_DESCRIPTION, RUN_EPILOG
 from qpbench.cli.tradeoff import add_merge, add_tradeoff
+from qpbench.control.mpc import MPC_LEAD_M
 from qpbench.control.safe_set import SAFE_SET_FROM
 from qpbench.report.history import METRICS
 from qpbench.report.timing_check import DEFAULT_LIMIT as TIMING_LIMIT
@@ -159,6 +160,10 @@ def _add_run_cases(run: argparse.ArgumentParser) -> None:
     run.add_argument("--horizon", type=opt.int_up_to(MAX_HORIZON, "steps of 50 ms: 50 s ahead"),
                      default=d.horizon, metavar="N",
                      help=f"MPC and LMPC horizon, 1 to {MAX_HORIZON} (default {d.horizon})")
+    run.add_argument("--mpc-lead", type=opt.positive_float, default=MPC_LEAD_M, metavar="M",
+                     help="how far ahead of the drone MPC's target sits along the centreline, "
+                          f"m (default {MPC_LEAD_M:g}, tuned to the paper's track; tighter "
+                          "U-turns may need less)")
     run.add_argument("--safe-set-points", default=d.safe_set_points, metavar="K",
                      type=opt.int_up_to(MAX_SAFE_SET_POINTS, "states of one lap, 50 ms apart"),
                      help=f"LMPC's K_SS, 1 to {MAX_SAFE_SET_POINTS} "

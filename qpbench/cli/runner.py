@@ -81,6 +81,9 @@ def plan(args: argparse.Namespace) -> Plan:
     needs_solver = any(c != "lqr" for c in controllers)
     if needs_solver:  # LQR has no tube
         check_tracks([track], forms)
+    if args.mpc_lead > track.length:
+        raise UsageError(f"--mpc-lead {args.mpc_lead:g} m is longer than track "
+                         f"'{track.name}' ({track.length:.4g} m): the target would lap it")
     versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
     laps = opt.whole_numbers(args.safe_set_laps, "safe-set-laps", MAX_SAFE_SET_LAPS)
     if max(laps) * args.safe_set_points > MAX_SAFE_SET_POINTS:
@@ -124,7 +127,7 @@ def _check_record(args: argparse.Namespace) -> None:
 
 def _run_cases(args: argparse.Namespace, p: Plan, writer: ResultsWriter) -> None:
     """Fly every case not finished yet, each saved as it ends."""
-    world = World(p.track, args.horizon, args.safe_set_points, p.plant)
+    world = World(p.track, args.horizon, args.safe_set_points, p.plant, args.mpc_lead)
     options = RunOptions(laps=args.laps, settings=p.settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
                          budget_ms=args.budget_ms, solve_limit_s=args.solve_timeout,
@@ -242,6 +245,7 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
     meta = {**metadata(["qpbench", *argv], p.versions), "threads": 1, "track": track,
             "inputs": run_inputs(track, args.track, _track_file(args.track)),
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
+            "mpc_lead_m": args.mpc_lead,
             "solve_timeout_s": None if args.in_process else args.solve_timeout,
             "plant": {"name": args.plant,
                       "params": None if p.plant is None else asdict(p.plant.params)}}

@@ -8,6 +8,7 @@ tube 0.5 m inside the true one and LMPC's cost in steps of lap time.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import cached_property
@@ -19,7 +20,7 @@ from formulations.lmpc import LMPCFormulation
 from formulations.mpc import MPCFormulation
 from formulations.terminal import TerminalSlack
 from qpbench.control.lqr import AffineGain, LQRController, affine_lqr
-from qpbench.control.mpc import MPCParameters
+from qpbench.control.mpc import MPC_LEAD_M, MPCParameters
 from qpbench.control.safe_set import (
     GAMMA_SS,
     SAFE_SET_FROM,
@@ -135,13 +136,19 @@ class World:
 
     def __init__(
         self, track: Track, horizon: int = HORIZON, safe_set_points: int = SAFE_SET_POINTS,
-        plant: Plant | None = None,
+        plant: Plant | None = None, mpc_lead: float = MPC_LEAD_M,
     ) -> None:
-        """The world of ``track``; its laps are flown on ``plant``, the model when None."""
+        """The world of ``track``; its laps are flown on ``plant``, the model when None.
+
+        MPC's target sits ``mpc_lead`` metres ahead of the drone along the centreline.
+        """
         if horizon < 1:
             raise ConfigError(f"horizon N must be at least 1, got {horizon}")
         if safe_set_points < 1:
             raise ConfigError(f"K_SS must be at least 1, got {safe_set_points}")
+        if not (math.isfinite(mpc_lead) and mpc_lead > 0):
+            raise ConfigError(f"MPC's lead must be a positive number of metres, got {mpc_lead}")
+        self.mpc_lead = mpc_lead
         self.track = track
         self.model = DroneModel.paper()
         self.waypoints = Waypoints(track)
@@ -190,7 +197,7 @@ class World:
 
     def mpc_parameters(self, formulation: MPCFormulation, form: ConstraintForm) -> MPCParameters:
         """MPC's per-step values: its target ahead on the centreline and the form's tube."""
-        return MPCParameters(formulation, self.waypoints, margin=form.margin)
+        return MPCParameters(formulation, self.waypoints, self.mpc_lead, form.margin)
 
     def lmpc_parameters(
         self, formulation: LMPCFormulation, lap: LapResult, form: ConstraintForm

@@ -102,7 +102,7 @@ def fly_case(
             laps.append(lap)
             on_lap(lap, len(laps))
             if not lap[0].completed:
-                status, error = "failed", f"lap {len(laps)}: {lap[0].reason}"
+                status, error = "failed", f"lap {len(laps)}: {_why(world, case, lap[0].reason)}"
                 break
     except CaseStopped as exc:
         status, error = "failed", f"lap {len(laps) + 1}: {exc}"
@@ -114,6 +114,20 @@ def fly_case(
         log.exception("case %s crashed", case.id)
         status, error = "crashed", f"{type(exc).__name__}: {exc}"
     return CaseOutcome(laps, status, error, flight.recorder, flight.unfinished(len(laps)))
+
+
+def _why(world: World, case: Case, reason: str) -> str:
+    """Why a lap did not finish, with what to try where MPC stalled.
+
+    MPC's target leads the drone along the centreline by a distance tuned to the track, as
+    the authors tuned theirs: past a U-turn tighter than the paper's it pulls the drone
+    into the wall, where it stops (30 m stalled on U-turns of radius 7.6 m; 20 m flew).
+    """
+    if case.controller != "mpc" or not reason.startswith("stalled"):
+        return reason
+    return (f"{reason}; MPC's target leads the drone by {world.mpc_lead:g} m along the "
+            "centreline (--mpc-lead), which a track with tighter U-turns than the paper's "
+            "may need shorter")
 
 
 class _Flight:
