@@ -3,8 +3,8 @@
 A point is *sufficient* when its case ended ``ok`` with every lap flown and completed, its
 last lap at most :data:`LAP_MARGIN` slower than the exact reference's last lap (same
 constraint form; one reference serves every QP form, which pose one problem), and no lap
-more than
-:data:`TUBE_MARGIN_M` farther outside the tube than the reference's farthest. The loosest
+more than :data:`TUBE_MARGIN_M` farther outside the tube than the reference's farthest.
+The loosest
 sufficient tolerance is the loosest rung at which that point and every tighter one are
 sufficient; the smallest sufficient budget is the smallest at which that point and every
 larger one are: an answer that holds from there on, not a lucky rung.

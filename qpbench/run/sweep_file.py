@@ -112,10 +112,8 @@ def load_sweep(path: Path) -> list[Point]:
     if unknown or "grid" not in data:
         raise ConfigError(f"sweep '{path}': needs a [grid] table and at most a [sweep] table"
                           + (f", not {sorted(unknown)}" if unknown else ""))
-    grid = _grid(data["grid"], f"sweep '{path}'")
     controllers = _controllers(data.get("sweep", {}), f"sweep '{path}'")
-    if any(c != "lqr" for c in controllers):  # LQR has no tube
-        check_tracks([load_track(track) for track in grid["tracks"]], grid["constraints"])
+    grid = _grid(data["grid"], f"sweep '{path}'", any(c != "lqr" for c in controllers))
     return _points(controllers, grid)
 
 
@@ -130,7 +128,12 @@ def _controllers(raw: Any, where: str) -> list[str]:
     return controllers
 
 
-def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
+def _grid(raw: Any, where: str, tube: bool) -> dict[str, list[Any]]:
+    """The grid's values, checked.
+
+    Its tracks must leave a tube in its constraints when ``tube`` (MPC or LMPC is swept:
+    LQR has none).
+    """
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: [grid] must be a table")
     unknown = set(raw) - set(GRID_KEYS)
@@ -153,8 +156,9 @@ def _grid(raw: Any, where: str) -> dict[str, list[Any]]:
                           f"safe_set_points {max(grid['safe_set_points'])} makes more than "
                           f"{MAX_SAFE_SET_POINTS} safe-set points")
     grid["solvers"] = [resolve(s) for s in grid["solvers"]]
-    for track in grid["tracks"]:
-        load_track(track)  # a bad track is an error now, not in a worker
+    tracks = [load_track(track) for track in grid["tracks"]]  # bad ones fail now, not later
+    if tube:
+        check_tracks(tracks, grid["constraints"])
     return grid
 
 
