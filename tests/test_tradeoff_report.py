@@ -5,7 +5,13 @@ import json
 import pytest
 
 from qpbench.errors import ResultsError
-from qpbench.report.tradeoff import answer_table, groups, twenty_hertz, write_tradeoff_report
+from qpbench.report.tradeoff import (
+    answer_table,
+    groups,
+    other_optima,
+    twenty_hertz,
+    write_tradeoff_report,
+)
 from qpbench.report.tradeoff_answers import frontier, iteration_cost, sufficient
 from qpbench.report.tradeoff_figures import front_of
 from qpbench.results.files import ResultsWriter, metadata
@@ -204,3 +210,47 @@ def test_qpbench_report_re_renders_a_tradeoffs_report(tmp_path, capsys):
     assert main(["report", str(out)]) == 0
     assert "| osqp | safe | sparse | 40.00 | none sufficient | - | 5 | 2.00 / 5.00 |" in \
         (out / "report.md").read_text()
+
+
+def exact(e, failed=0):
+    """``e`` with ``failed`` of its 100 solves failed."""
+    e["solves"].update(failed=failed, failures_by_reason={"bounds violated": failed} if failed
+                       else {}, failed_answers_applied=failed)
+    return e
+
+
+def test_an_exact_solver_that_learns_other_laps_is_told_apart_from_an_inexact_one(tmp_path):
+    """DAQP at 1e-6 on the loop: 1 of 1057 answers failed, lap 3 2.4 % slower than PIQP's
+    reference. 'None sufficient' stands by the rule; a note says why, and what the ladder
+    gives against the solver's own tightest rung."""
+    cases = [entry("piqp", "reference", 1e-9),
+             exact(entry("daqp", "tolerance", 0.1, last=REF * 1.034)),
+             exact(entry("daqp", "tolerance", 1e-3, last=REF * 1.024)),
+             exact(entry("daqp", "tolerance", 1e-6, last=REF * 1.024), failed=1),
+             entry("osqp", "tolerance", 0.1, last=REF * 1.05),
+             exact(entry("osqp", "tolerance", 1e-6, last=REF * 1.03), failed=5)]
+    doc = json.loads((results(tmp_path, cases) / "results.json").read_text())
+    doc["meta"]["tradeoff"]["spec"].update(tolerances=[0.1, 1e-3, 1e-6], budgets=[5])
+    gs = groups(doc)
+    assert [g.answer("tolerance") for g in gs] == [None, None]
+    notes = other_optima(gs)
+    assert len(notes) == 2 and notes[1] == ""  # OSQP's tightest failed 5 %: not exact
+    assert notes[0].startswith("- daqp (safe): at its tightest tolerance, 1e-06, its answers "
+                               "passed the harness's check on 99 of 100 steps, yet its last "
+                               "lap is 40.96 s, +2.40% on the reference's")
+    assert notes[0].endswith("Against its own tightest rung the loosest tolerance within 1% "
+                             "is 0.1.")
+    text = write_tradeoff_report(results(tmp_path / "w", cases)).read_text()
+    assert "learns other laps" not in text  # a grid that does not name its tightest rung
+
+
+@pytest.mark.parametrize("change", ["outside", "failed", "sufficient"])
+def test_no_note_where_the_tightest_rung_is_not_an_exact_other_optimum(tmp_path, change):
+    last = REF if change == "sufficient" else REF * 1.03
+    tight = exact(entry("daqp", "tolerance", 1e-6, last=last,
+                        outside=0.2 if change == "outside" else 0.0),
+                  failed=2 if change == "failed" else 0)
+    doc = json.loads((results(tmp_path, [entry("piqp", "reference", 1e-9), tight])
+                      / "results.json").read_text())
+    doc["meta"]["tradeoff"]["spec"].update(tolerances=[1e-6], budgets=[5])
+    assert other_optima(groups(doc)) == []

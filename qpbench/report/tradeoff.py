@@ -68,8 +68,8 @@ def write_tradeoff_report(out: Path) -> Path:
     gs = groups(doc)
     units = doc["meta"]["tradeoff"].get("budget_units", {})
     across = "across_machines" in doc["meta"]["tradeoff"]
-    lines = _head(doc) + answer_table(gs) + _units(units) + _twenty_hertz(gs, units, across) \
-        + _points(doc)
+    lines = _head(doc) + answer_table(gs) + other_optima(gs) + _units(units) \
+        + _twenty_hertz(gs, units, across) + _points(doc)
     lines += figs.draw_all(gs, doc, out / "figures", out)
     path = out / "report.md"
     atomic_write(path, ("\n".join(lines) + "\n").encode())
@@ -177,6 +177,32 @@ def answer_table(gs: list[Group]) -> list[str]:
         lines.append(f"| {g.solver} | {g.constraints} | {g.form} | {ref} | "
                      + " | ".join(cells) + " |")
     return lines + [""]
+
+
+def other_optima(gs: list[Group]) -> list[str]:
+    """Where 'none sufficient' says the closed loop differs, not that the solver is inexact.
+
+    (:meth:`Group.other_optimum`.) Then the loosest tolerance within the lap margin of the
+    solver's own tightest rung is given too, beside the rule's answer.
+    """
+    lines = []
+    for g in gs:
+        found = g.other_optimum()
+        if found is None or g.reference is None:
+            continue
+        point, lap = found
+        s, form = point["solves"], "" if g.form == "sparse" else f", {g.form}"
+        own = g.answer("tolerance", reference=lap)
+        lines.append(
+            f"- {g.solver} ({g.constraints}{form}): at its tightest tolerance, "
+            f"{_rung(point['params']['value'], 'tolerance')}, its answers passed the "
+            f"harness's check on {s['count'] - s['failed']} of {s['count']} steps, yet its "
+            f"last lap is {lap:.2f} s, {(lap - g.reference) / g.reference:+.2%} on the "
+            "reference's: an exact solve that picks another optimal vertex (LMPC's minimiser "
+            "is not unique) learns other laps, so 'none sufficient' says that its closed loop "
+            "differs, not that it is inexact. Against its own tightest rung the loosest "
+            f"tolerance within {LAP_MARGIN:.0%} is {_rung(own, 'tolerance')}.")
+    return lines + [""] if lines else []
 
 
 def _units(units: dict[str, str]) -> list[str]:

@@ -34,6 +34,8 @@ TUBE_MARGIN_M = 0.1
 """Farthest a sufficient point's drone may go outside the tube beyond the reference's own
 largest excursion, in metres (the safe form's reference never leaves the tube, so there it
 is 0.1 m outside; the paper form's exact laps leave it by up to 2 m, by design)."""
+EXACT_FAILED_SHARE = 0.01
+"""Most solves of a point that may fail the harness's check for it to count as exact."""
 PERIOD_MS = 50.0
 """The sampling period: 20 Hz."""
 
@@ -175,12 +177,36 @@ class Group:
         return point is not None and not sufficient(point, self.reference, self.laps,
                                                     self.reference_outside)
 
-    def answer(self, name: str) -> float | None:
-        """The loosest sufficient tolerance, or the smallest sufficient budget."""
-        marks = [(e["params"]["value"],
-                  sufficient(e, self.reference, self.laps, self.reference_outside))
+    def answer(self, name: str, reference: float | None = None) -> float | None:
+        """The loosest sufficient tolerance, or the smallest sufficient budget.
+
+        Judged against the reference's last lap, or against ``reference`` where given.
+        """
+        lap = self.reference if reference is None else reference
+        marks = [(e["params"]["value"], sufficient(e, lap, self.laps, self.reference_outside))
                  for e in self.axis(name)]
         return frontier(marks, strict_small=name == "tolerance")
+
+    def other_optimum(self) -> tuple[Entry, float] | None:
+        """The tightest tolerance's point and lap where it is exact but learns other laps.
+
+        That is: the tolerance ladder has no answer, yet its tightest rung (the grid's
+        decisive one) flew every lap with at most :data:`EXACT_FAILED_SHARE` of its solves
+        failed, inside the tube margin, and more than :data:`LAP_MARGIN` slower than the
+        reference. LMPC's minimiser is not unique, so an exact solve that picks another
+        optimal vertex (an active-set method against the interior-point reference) learns
+        other laps: the closed loop differs, the accuracy does not.
+        """
+        end = None if self.ends is None else self.ends.get("tolerance")
+        point = None if end is None else self.at("tolerance", end)
+        lap = last_lap(point, self.laps)
+        if point is None or lap is None or self.reference is None or \
+                self.answer("tolerance") is not None:
+            return None
+        solves = point["solves"]
+        exact = solves["failed"] <= EXACT_FAILED_SHARE * max(solves["count"], 1)
+        inside = excursion(point) <= self.reference_outside + TUBE_MARGIN_M
+        return (point, lap) if exact and inside else None
 
 
 def groups(doc: dict[str, Any]) -> list[Group]:
