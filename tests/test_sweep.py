@@ -53,6 +53,7 @@ def test_forms_and_safe_set_laps_are_axes_of_the_grid(tmp_path):
 
 def test_a_swept_form_is_flown_on_that_form():
     """DAQP takes the condensed form only: a sweep without the axis could not fly it."""
+    pytest.importorskip("daqp")
     points = {p.case.form: p for p in load_sweep_text(
         "[grid]\nsolvers = ['daqp']\nforms = ['sparse', 'condensed']\nhorizon = [10]\n"
         "tracks = ['loop']\n")}
