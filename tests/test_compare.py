@@ -137,3 +137,30 @@ def test_a_larger_excursion_fails_beyond_its_tolerance(base, tmp_path, capsys):
 def test_bad_inputs_exit_2(tmp_path, capsys):
     assert main(["compare", str(tmp_path), str(DATA)]) == 2
     assert main(["compare", str(DATA), str(DATA), "--lap-tol", "-1"]) == 2
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (lambda m: m["track"].update(name="paper"), "different tracks, 'loop' and 'paper'"),
+    (lambda m: m["track"]["segments"][0].update(length=49.0),
+     "different tracks, 'loop' and 'loop' (of one name, other geometry)"),
+    (lambda m: m.update(world={"horizon": 20, "safe_set_points": 60, "mpc_lead_m": 30.0}),
+     "different worlds, horizon 30 and 20"),
+    (lambda m: m.update(world={"horizon": 30, "safe_set_points": 60, "mpc_lead_m": 20.0}),
+     "different worlds, mpc_lead_m 30.0 and 20.0"),
+])
+def test_runs_of_different_experiments_are_refused_in_one_line(base, tmp_path, capsys, change,
+                                                               message):
+    """Another track or world changes every lap for another reason than the code: no
+    verdict, exit 2 (and files that do not say their world are not held to it)."""
+    base = copy.deepcopy(base)
+    base["meta"]["world"] = {"horizon": 30, "safe_set_points": 60, "mpc_lead_m": 30.0}
+    other = copy.deepcopy(base)
+    change(other["meta"])
+    old, new = str(write(tmp_path, "old", base)), str(write(tmp_path, "new", other))
+    assert main(["compare", old, new, "--no-timing"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("qpbench: error: BASE and NEW flew ") and message in err, err
+    assert len(err.splitlines()) == 1
+    if "worlds" in message:  # a run that does not say its world is not held to it
+        del other["meta"]["world"]
+        assert main(["compare", old, str(write(tmp_path, "silent", other)), "--no-timing"]) == 0

@@ -245,7 +245,8 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
     meta = {**metadata(["qpbench", *argv], p.versions), "threads": 1, "track": track,
             "inputs": run_inputs(track, args.track, _track_file(args.track)),
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
-            "mpc_lead_m": args.mpc_lead,
+            "world": {"horizon": args.horizon, "safe_set_points": args.safe_set_points,
+                      "mpc_lead_m": args.mpc_lead},
             "solve_timeout_s": None if args.in_process else args.solve_timeout,
             "plant": {"name": args.plant,
                       "params": None if p.plant is None else asdict(p.plant.params)}}

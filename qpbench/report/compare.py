@@ -13,6 +13,11 @@ best-of-repeats call times of ``timing.json`` when both runs have one
 the closed-loop median calls (limit ``max_slowdown``), which on a loaded machine moves by
 up to 1.46x between two runs of the same code.
 
+The two runs must have flown one experiment: the same track (``meta.track``, its
+geometry) and, where both say, the same world (``meta.world``: horizon, K_SS, MPC's lead);
+otherwise every lap time would differ for another reason than the change, and the check
+refuses, one line.
+
 ``--format github`` prints what github-action-benchmark reads with its
 ``customSmallerIsBetter`` tool: a JSON list of ``{"name", "unit", "value"}``; per case the
 median and p99 call times, the last lap, the failed solves, the failed share (100 % less
@@ -89,6 +94,7 @@ def compare(base: dict[str, Any], new: dict[str, Any], limits: Limits | None = N
             new_timing: dict[str, Any] | None = None) -> Comparison:
     """Compare every case of ``base`` with the same case in ``new``, and their timings."""
     limits = limits or Limits()
+    same_experiment(base["meta"], new["meta"])
     out = Comparison()
     robust = limits.timing and base_timing is not None and new_timing is not None
     new_cases = {c["id"]: c for c in new["cases"]}
@@ -103,6 +109,30 @@ def compare(base: dict[str, Any], new: dict[str, Any], limits: Limits | None = N
     if robust and base_timing is not None and new_timing is not None:
         _timing(out, base_timing, new_timing, limits.timing_limit)
     return out
+
+
+def same_experiment(base: dict[str, Any], new: dict[str, Any]) -> None:
+    """Refuse two runs' metadata that name another track or world (module docstring).
+
+    Raises
+    ------
+    ConfigError
+        Naming what differs. Files that do not say (older ones) are not held to it.
+
+    """
+    base_track, new_track = base.get("track"), new.get("track")
+    if isinstance(base_track, dict) and isinstance(new_track, dict) and base_track != new_track:
+        names = str(base_track.get("name", "?")), str(new_track.get("name", "?"))
+        same = " (of one name, other geometry)" if names[0] == names[1] else ""
+        raise ConfigError(f"BASE and NEW flew different tracks, '{names[0]}' and "
+                          f"'{names[1]}'{same}: compare judges two runs of one experiment")
+    base_world, new_world = base.get("world"), new.get("world")
+    if isinstance(base_world, dict) and isinstance(new_world, dict):
+        for key in sorted(set(base_world) & set(new_world), key=str):
+            if base_world[key] != new_world[key]:
+                raise ConfigError(f"BASE and NEW flew different worlds, {key} "
+                                  f"{base_world[key]!r} and {new_world[key]!r}: compare "
+                                  "judges two runs of one experiment")
 
 
 def _case(out: Comparison, b: dict[str, Any], n: dict[str, Any], limits: Limits,
