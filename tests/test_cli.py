@@ -156,7 +156,7 @@ def test_lap_lines_estimate_the_time_left_from_the_laps_flown(caplog):
 
     from qpbench.cli.progress import RunProgress
 
-    ticks = iter([100.0, 130.0, 150.0, 400.0])
+    ticks = iter([100.0, 130.0, 150.0, 400.0, 410.0])
     plain = RunProgress(quiet=False, terminal=False, clock=lambda: next(ticks))
     case, lap = SimpleNamespace(id="lmpc/x"), SimpleNamespace(lap_time_s=40.0,
                                                               max_excursion_m=0.0)
@@ -171,6 +171,12 @@ def test_lap_lines_estimate_the_time_left_from_the_laps_flown(caplog):
     last = plain.case(case, 1)
     last(case, lap, 1)
     assert caplog.records[-1].getMessage().endswith("lap 1 of 1: 40.00 s, 0.000 m outside")
+    stalled = SimpleNamespace(lap_time_s=10.05, max_excursion_m=0.0, completed=False,
+                              reason="stalled: less than 1.0 m of progress")
+    last(case, stalled, 1)  # a lap that did not finish has no lap time: it says so, and why
+    assert caplog.records[-1].getMessage().endswith(
+        "lap 1 of 1: not finished after 10.05 s (stalled: less than 1.0 m of progress), "
+        "0.000 m outside")
 
 
 @pytest.mark.slow

@@ -69,9 +69,16 @@ class RunProgress:
         task = bar.add_task(case.id, total=laps, last="")
 
         def on_lap(case: Any, lap: Any, number: int) -> None:
-            bar.update(task, completed=number, last=f"{lap.lap_time_s:.2f} s, "
+            bar.update(task, completed=number, last=f"{_lap_time(lap)}, "
                                                      f"{lap.max_excursion_m:.3f} m out")
         return on_lap
+
+
+def _lap_time(lap: Any) -> str:
+    """A finished lap's time; for one that did not finish, how long it flew and why not."""
+    if getattr(lap, "completed", True):
+        return f"{lap.lap_time_s:.2f} s"
+    return f"not finished after {lap.lap_time_s:.2f} s ({lap.reason})"
 
 
 class _LapLog:
@@ -90,8 +97,8 @@ class _LapLog:
         now = self.clock()
         if self.first is None:
             self.first = (number, now)
-        log.info("%s lap %d of %d: %.2f s, %.3f m outside%s", case.id, number, self.laps,
-                 lap.lap_time_s, lap.max_excursion_m, self._left(number, now))
+        log.info("%s lap %d of %d: %s, %.3f m outside%s", case.id, number, self.laps,
+                 _lap_time(lap), lap.max_excursion_m, self._left(number, now))
 
     def _left(self, number: int, now: float) -> str:
         assert self.first is not None

@@ -281,14 +281,15 @@ def _case_meta(entry: dict[str, Any], recorded_laps: int | None = None) -> dict[
 
 def _case_line(entry: dict[str, Any]) -> str:
     laps = entry["laps"]
-    times = ", ".join(f"{lap['lap_time_s']:.2f}" for lap in laps[-3:])
+    times = ", ".join(f"{lap['lap_time_s']:.2f} s" + ("" if lap.get("completed", True) else
+                                                     " (not finished)") for lap in laps[-3:])
     worst = max((lap["max_track_violation_m"] for lap in laps), default=0.0)
     head = f"{entry['id']}: {entry['status']}"
     if entry["error"]:
         head += f" ({entry['error']})"
     if not laps:
         return head
-    more = f"last laps {times} s" if len(laps) > 1 else f"lap time {laps[0]['lap_time_s']:.2f} s"
+    more = f"last laps {times}" if len(laps) > 1 else f"lap time {times}"
     solves = entry["solves"]
     tail = ""
     if solves["count"]:
