@@ -41,6 +41,7 @@ from qpbench.report.timing_check import (
     normalised,
     other_machine,
 )
+from qpbench.results.laps import last_lap_time
 
 
 @dataclass(frozen=True)
@@ -94,7 +95,7 @@ def compare(base: dict[str, Any], new: dict[str, Any], limits: Limits | None = N
             new_timing: dict[str, Any] | None = None) -> Comparison:
     """Compare every case of ``base`` with the same case in ``new``, and their timings."""
     limits = limits or Limits()
-    same_experiment(base["meta"], new["meta"])
+    same_experiment(base.get("meta", {}), new.get("meta", {}))
     out = Comparison()
     robust = limits.timing and base_timing is not None and new_timing is not None
     new_cases = {c["id"]: c for c in new["cases"]}
@@ -242,8 +243,9 @@ def _case_entries(c: dict[str, Any]) -> list[dict[str, Any]]:
             entries.append({"name": f"{c['id']} failed share (100 % - success rate)",
                             "unit": "%", "value": round(100.0 * (1.0 - rate), 4)})
     if c["laps"]:
-        entries.append({"name": f"{c['id']} last lap", "unit": "s",
-                        "value": c["laps"][-1]["lap_time_s"]})
+        last = last_lap_time(c)
+        if last is not None:  # a lap that did not finish has no time to chart
+            entries.append({"name": f"{c['id']} last lap", "unit": "s", "value": last})
         entries.append({"name": f"{c['id']} largest excursion", "unit": "m",
                         "value": round(_excursion(c), 6)})
     return entries

@@ -23,6 +23,7 @@ from qpbench.errors import ConfigError, ResultsError
 from qpbench.report.choice import call_ms
 from qpbench.report.timing_check import find_timing, load_timing, normalised
 from qpbench.results.files import atomic_write, load_results
+from qpbench.results.laps import last_lap_time
 
 
 def _calls(key: str) -> Callable[[dict[str, Any]], float | None]:
@@ -32,7 +33,7 @@ def _calls(key: str) -> Callable[[dict[str, Any]], float | None]:
 
 
 def _last_lap(case: dict[str, Any]) -> float | None:
-    return case["laps"][-1]["lap_time_s"] if case["laps"] else None
+    return last_lap_time(case)
 
 
 def _failed(case: dict[str, Any]) -> float | None:

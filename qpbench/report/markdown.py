@@ -8,6 +8,7 @@ in ``DIR/figures/``. It runs at the end of every ``qpbench run`` and again with
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,7 @@ from qpbench.report.safe_set_growth import growth_figures, growth_section
 from qpbench.report.sweep_section import sweep_section
 from qpbench.report.yardstick import read_yardstick, yardstick_section
 from qpbench.results.files import atomic_write, load_results
+from qpbench.results.laps import finished_times, lap_time, last_lap_time
 from qpbench.world.drone import DT
 from qpbench.world.track import Track
 from qpbench.world.track_file import load_track, parse_track
@@ -136,9 +138,9 @@ def _figures(track: Track, cases: list[dict[str, Any]], shown: list[Flown],
     margin = max((c.get("margin_m") or 0.0 for c in cases), default=0.0)
     drawn = {"track": lap_figures.track_3d(track, shown, colours, margin,
                                            fig_dir / "track.png")}
-    curves = {c["id"]: [lap["lap_time_s"] for lap in c["laps"]]
+    curves = {c["id"]: [math.nan if t is None else t for t in map(lap_time, c["laps"])]
               for c in cases if c["controller"] == "lmpc" and c["laps"]}
-    lqr = next((c["laps"][0]["lap_time_s"] for c in cases
+    lqr = next((lap_time(c["laps"][0]) for c in cases
                 if c["controller"] == "lqr" and c["laps"]), None)
     if curves:
         drawn["learning"] = figures.learning_curves(curves, lqr, fig_dir / "learning.png",
@@ -213,7 +215,7 @@ def _summary_table(cases: list[dict[str, Any]], accuracy: dict[str, float]) -> l
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in cases:
         laps, s = c["laps"], c["solves"]
-        times = [lap["lap_time_s"] for lap in laps]
+        times = finished_times(c)
         out = max((lap["max_track_violation_m"] for lap in laps), default=None)
         call = {k: call_ms(c, k) for k in ("median", "p99", "max")} if s["count"] else {}
         status = c["status"] if not c["error"] else f"{c['status']}: {c['error']}"
@@ -221,7 +223,7 @@ def _summary_table(cases: list[dict[str, Any]], accuracy: dict[str, float]) -> l
             status += " (guarded)"
         lines.append(
             f"| {c['id']} | {status} | {len(laps)} | "
-            f"{_fmt(times[-1] if times else None)} | "
+            f"{_fmt(last_lap_time(c))} | "
             f"{_fmt(min(times) if times else None)} | {_fmt(out, '.3f')} | "
             f"{_fmt(100 * success_rate(c) if s['count'] else None, '.1f')} | "
             f"{_fmt(call.get('median'), '.2f')} / {_fmt(call.get('p99'), '.2f')} / "

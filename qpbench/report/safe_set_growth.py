@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from qpbench.report.figures import blank_figure, save_figure
+from qpbench.results.laps import finished_times, last_lap_time
 
 PAPER_K_SS = 60
 """K_SS when the run's command does not name another (the paper's, qpbench's default)."""
@@ -90,11 +91,11 @@ def growth_section(cases: list[dict[str, Any]], meta: dict[str, Any]) -> list[st
              "| case | L | points | last lap s | best lap s | max out m | call median / p99 ms |",
              "|---|---|---|---|---|---|---|"]
     for c in (c for c in cases if c["controller"] == "lmpc" and _setting(c) in series):
-        times = [lap["lap_time_s"] for lap in c["laps"]]
+        times, last = finished_times(c), last_lap_time(c)
         out = max(lap["max_track_violation_m"] for lap in c["laps"])
         call = c["solves"].get("call_ms") or {}
         L = c.get("safe_set_laps", 1)
-        lines.append(f"| {c['id']} | {L} | {L * K} | {times[-1]:.2f} | {min(times):.2f} | "
+        lines.append(f"| {c['id']} | {L} | {L * K} | {_s(last)} | {_s(min(times, default=None))} | "
                      f"{out:.3f} | {call.get('median', float('nan')):.2f} / "
                      f"{call.get('p99') or float('nan'):.2f} |")
     lines.append("")
@@ -103,3 +104,8 @@ def growth_section(cases: list[dict[str, Any]], meta: dict[str, Any]) -> list[st
         lines.append(f"- {label}: median call grows as (L K_SS)^{exponent(points):.2f}, "
                      f"fitted over L = {sizes}")
     return [*lines, ""]
+
+
+def _s(seconds: float | None) -> str:
+    """A lap time in a table cell: ``-`` for none."""
+    return "-" if seconds is None else f"{seconds:.2f}"

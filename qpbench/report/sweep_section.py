@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from qpbench.report import figures
+from qpbench.results.laps import last_lap_time
 
 
 def sweep_section(meta: dict[str, Any], cases: list[dict[str, Any]], fig_dir: Path,
@@ -36,7 +37,7 @@ def sweep_section(meta: dict[str, Any], cases: list[dict[str, Any]], fig_dir: Pa
             median = (solves.get("step_ms") or solves.get("call_ms") or {}).get("median") \
                 or float("nan")
             series.setdefault(label, []).append(
-                (c["params"][param], median, c["laps"][-1]["lap_time_s"]))
+                (c["params"][param], median, _or_nan(last_lap_time(c))))
         path = figures.sweep_plot(param, series, fig_dir / f"sweep_{param}.png")
         lines += ["", f"![Solve time and lap time against {param}]"
                   f"({path.relative_to(out).as_posix()})"]
@@ -55,3 +56,8 @@ def _case_name(case: dict[str, Any]) -> str:
     if case.get("safe_set_laps") not in (None, 1):
         parts.append(f"L{case['safe_set_laps']}")
     return "/".join(str(p) for p in parts if p)
+
+
+def _or_nan(value: float | None) -> float:
+    """A figure's value: NaN (no point drawn) for none."""
+    return float("nan") if value is None else value

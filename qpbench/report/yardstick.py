@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from qpbench.results.laps import lap_time
 from qpbench.results.optimal_file import FILE_NAME, read_optimal
 from qpbench.world.track import Track
 
@@ -44,8 +45,8 @@ def yardstick_section(optimal: dict[str, Any] | None, cases: list[dict[str, Any]
               "| lap | " + " | ".join(c["id"] for c in lmpc) + " |",
               "|---|" + "---|" * len(lmpc)]
     for n in range(max(len(c["laps"]) for c in lmpc)):
-        cells = [f"{c['laps'][n]['lap_time_s'] - best:+.2f}" if n < len(c["laps"]) else "-"
-                 for c in lmpc]
+        times = [lap_time(c["laps"][n]) if n < len(c["laps"]) else None for c in lmpc]
+        cells = ["-" if t is None else f"{t - best:+.2f}" for t in times]
         lines.append(f"| {n + 1} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 

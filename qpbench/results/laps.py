@@ -1,0 +1,27 @@
+"""A results file's lap times: a lap that did not finish has none.
+
+A lap that stalled or left the tube has only the time it flew; every table and figure of
+the report reads lap times through here.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def lap_time(lap: dict[str, Any]) -> float | None:
+    """The lap's time, or None where it did not finish.
+
+    Files without ``completed`` hold finished laps only.
+    """
+    return float(lap["lap_time_s"]) if lap.get("completed", True) else None
+
+
+def finished_times(case: dict[str, Any]) -> list[float]:
+    """The times of the case's finished laps, in order."""
+    return [t for t in map(lap_time, case["laps"]) if t is not None]
+
+
+def last_lap_time(case: dict[str, Any]) -> float | None:
+    """The case's last lap's time: None with no lap, or where the last did not finish."""
+    return lap_time(case["laps"][-1]) if case["laps"] else None
