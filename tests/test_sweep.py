@@ -51,6 +51,32 @@ def test_forms_and_safe_set_laps_are_axes_of_the_grid(tmp_path):
     assert ids == mpc + lmpc  # MPC has no safe set: one point per form, not per laps
 
 
+def test_mpc_lead_is_an_axis_of_mpc_points_only(tmp_path):
+    text = ("[sweep]\ncontrollers = ['mpc', 'lmpc']\n[grid]\nsolvers = ['piqp']\n"
+            "mpc_lead = [20, 30.0]\ntracks = ['loop']\n")
+    points = load_sweep(sweep_file(tmp_path, text))
+    assert [p.id for p in points] == [
+        "mpc/piqp/hot/default/safe/N=30/K=60/laps=1/lead=20/loop",
+        "mpc/piqp/hot/default/safe/N=30/K=60/laps=1/lead=30/loop",
+        "lmpc/piqp/hot/default/safe/N=30/K=60/laps=30/loop"]  # LMPC has no target
+    assert [p.params.get("mpc_lead_m") for p in points] == [20.0, 30.0, None]
+    plain = load_sweep(sweep_file(tmp_path, "[grid]\nsolvers = ['piqp']\n"))[0]
+    assert "mpc_lead_m" not in plain.params and "lead=" not in plain.id  # ids as before
+
+
+def test_a_swept_mpc_lead_is_the_one_flown(tmp_path):
+    """U-turns of radius 7.6 m: MPC stalls at its default 30 m lead and flies at 20 m."""
+    track = tmp_path / "tight.toml"
+    track.write_text('name = "tight"\nwidth = 15.0\nheight = 15.0\n'
+                     "[[segments]]\nlength = 30.0\n[[segments]]\nradius = 7.6\nangle = 180.0\n"
+                     "[[segments]]\nlength = 30.0\n[[segments]]\nradius = 7.6\nangle = 180.0\n")
+    text = f"[grid]\nsolvers = ['piqp']\nmpc_lead = [20, 30]\ntracks = ['{track}']\n"
+    flown = [sweep.run_point(p, {}).entry for p in load_sweep(sweep_file(tmp_path, text))]
+    assert [(e["status"], e["params"]["mpc_lead_m"]) for e in flown] == [
+        ("ok", 20.0), ("failed", 30.0)]
+    assert "leads the drone by 30 m" in flown[1]["error"]
+
+
 def test_a_swept_form_is_flown_on_that_form():
     """DAQP takes the condensed form only: a sweep without the axis could not fly it."""
     pytest.importorskip("daqp")
@@ -85,6 +111,11 @@ def load_sweep_text(text):
 @pytest.mark.parametrize(("text", "message"), [
     ("[grid]\nsolvers = ['piqp']\nhorizon = [0]\n", "at least 1"),
     ("[grid]\nsolvers = ['piqp']\nforms = ['dense']\n", "unknown form 'dense'"),
+    ("[grid]\nsolvers = ['piqp']\nmpc_lead = [0.5]\n", "at least 1 and at most 10000"),
+    ("[grid]\nsolvers = ['piqp']\nmpc_lead = [nan]\n", "at least 1 and at most 10000"),
+    ("[grid]\nsolvers = ['piqp']\nmpc_lead = ['far']\n", "non-empty list of floats"),
+    ("[grid]\nsolvers = ['piqp']\nmpc_lead = [5000]\ntracks = ['loop']\n",
+     "mpc_lead 5000 m is longer than track 'loop'"),
     ("[grid]\nsolvers = ['piqp']\ntracks = ['thin.toml']\n", "leaves no tube"),
     ("[grid]\nsolvers = ['piqp']\nsafe_set_laps = [0]\n", "at least 1"),
     ("[grid]\nsolvers = ['piqp']\nsafe_set_laps = [64]\nsafe_set_points = [200]\n",

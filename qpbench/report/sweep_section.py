@@ -25,11 +25,11 @@ def sweep_section(meta: dict[str, Any], cases: list[dict[str, Any]], fig_dir: Pa
     if info["parallel_load"]:
         lines += ["", "**Measured under parallel load**: points ran side by side, so their "
                   "times are not those of a quiet machine; compare them with each other."]
-    for param in ("horizon", "safe_set_points", "laps"):
-        if len({c["params"][param] for c in swept}) < 2:
+    for param in ("horizon", "safe_set_points", "laps", "mpc_lead_m"):
+        if len({c["params"].get(param) for c in swept} - {None}) < 2:
             continue
         series: dict[str, list[tuple[float, float, float]]] = {}
-        for c in swept:
+        for c in (c for c in swept if param in c["params"]):
             others = {k: v for k, v in c["params"].items() if k != param}
             label = _case_name(c) + \
                 "".join(f" {k}={v}" for k, v in others.items() if k != "track")

@@ -24,6 +24,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from qpbench.control.mpc import MPC_LEAD_M
 from qpbench.control.scenario import World
 from qpbench.errors import ConfigError, QPBenchError
 from qpbench.run.cases import DEFAULTS, RunOptions
@@ -36,9 +37,9 @@ from qpbench.world.track_file import load_track
 
 
 @lru_cache(maxsize=8)
-def _world(track: str, horizon: int, safe_set_points: int) -> World:
-    """One world per (track, N, K_SS) in each worker process."""
-    return World(load_track(track), horizon, safe_set_points)
+def _world(track: str, horizon: int, safe_set_points: int, mpc_lead: float) -> World:
+    """One world per (track, N, K_SS, MPC's lead) in each worker process."""
+    return World(load_track(track), horizon, safe_set_points, mpc_lead=mpc_lead)
 
 
 def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: float | None = None,
@@ -55,7 +56,8 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: floa
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        world = _world(point.track, point.horizon, point.safe_set_points)
+        world = _world(point.track, point.horizon, point.safe_set_points,
+                       MPC_LEAD_M if point.mpc_lead is None else point.mpc_lead)
         options = RunOptions(laps=point.laps, settings=settings, solve_limit_s=solve_limit_s,
                              on_failure=on_failure)
         if timeout_s is None:

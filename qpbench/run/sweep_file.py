@@ -15,12 +15,14 @@ A sweep file (TOML) names the grid:
     horizon = [10, 20, 30]         # N
     safe_set_points = [60]         # K_SS
     safe_set_laps = [1]            # laps in LMPC's safe set
+    mpc_lead = [30.0]              # m, MPC's target ahead (named in MPC's points if given)
     tracks = ["paper"]             # bundled names or TOML files
     laps = [3]                     # LMPC laps
 
 Every combination is one point (:class:`Point`): one case flown in its own world (track,
 N, K_SS). A form a solver does not take is a point that ends ``unsupported``, as in a
-run; MPC has no safe set, so its points ignore ``safe_set_laps``. The file is untrusted
+run; MPC has no safe set, so its points ignore ``safe_set_laps``, and only MPC has a
+target, so only its points take ``mpc_lead``. The file is untrusted
 input: its size, its keys, the types of its values and their ranges are checked before
 any point is made, and any fault is one line naming it.
 """
@@ -49,13 +51,14 @@ else:  # pragma: no cover
 
 GRID_KEYS = {"solvers": str, "modes": str, "profiles": str, "constraints": str,
              "forms": str, "horizon": int, "safe_set_points": int, "safe_set_laps": int,
-             "tracks": str, "laps": int}
+             "mpc_lead": float, "tracks": str, "laps": int}
 GRID_DEFAULTS = {"modes": list(DEFAULTS.modes), "profiles": list(DEFAULTS.profiles),
                  "constraints": list(DEFAULTS.constraints), "forms": list(DEFAULTS.forms),
                  "horizon": [DEFAULTS.horizon], "safe_set_points": [DEFAULTS.safe_set_points],
                  "safe_set_laps": [1], "tracks": [DEFAULTS.track], "laps": [DEFAULTS.laps]}
 SWEPT_NUMBERS = ("horizon", "safe_set_points", "laps")
-GRID_LIMITS = {"horizon": 1000, "safe_set_points": 10_000, "safe_set_laps": 64, "laps": 1000}
+GRID_LIMITS = {"horizon": 1000, "safe_set_points": 10_000, "safe_set_laps": 64, "laps": 1000,
+               "mpc_lead": 10_000}
 """Largest value of each number in a grid: far past any sensible one (the paper's are 30,
 60, 1 and 30; those of ``qpbench run``'s options), short of a QP that does not fit in
 memory."""
@@ -76,18 +79,22 @@ class Point:
     horizon: int
     safe_set_points: int
     laps: int
+    mpc_lead: float | None = None
+    """MPC's target lead, m, where the grid names it (else MPC's default and no param)."""
 
     @property
     def params(self) -> dict[str, Any]:
         """The swept parameters of this point."""
+        lead = {} if self.mpc_lead is None else {"mpc_lead_m": self.mpc_lead}
         return {"track": self.track, "horizon": self.horizon,
-                "safe_set_points": self.safe_set_points, "laps": self.laps}
+                "safe_set_points": self.safe_set_points, "laps": self.laps, **lead}
 
     @property
     def id(self) -> str:
         """The case id with its parameters."""
+        lead = "" if self.mpc_lead is None else f"lead={self.mpc_lead:g}/"
         return (f"{self.case.id}/N={self.horizon}/K={self.safe_set_points}/"
-                f"laps={self.laps}/{self.track}")
+                f"laps={self.laps}/{lead}{self.track}")
 
 
 def load_sweep(path: Path) -> list[Point]:
@@ -144,22 +151,38 @@ def _grid(raw: Any, where: str, tube: bool) -> dict[str, list[Any]]:
         raise ConfigError(f"{where}: the grid needs 'solvers'")
     grid = {**GRID_DEFAULTS, **raw}
     for key, kind in GRID_KEYS.items():
-        _check_values(key, kind, grid[key], where)
+        if key in grid:
+            _check_values(key, kind, grid[key], where)
+    grid["mpc_lead"] = [float(v) for v in grid["mpc_lead"]] if "mpc_lead" in grid else [None]
     for key, allowed in (("modes", MODES), ("profiles", PROFILES),
                          ("constraints", CONSTRAINTS), ("forms", FORMS)):
         bad = [v for v in grid[key] if v not in allowed]
         if bad:
             raise ConfigError(f"{where}: unknown {key[:-1]} {bad[0]!r} "
                               f"(choose from {', '.join(allowed)})")
+    grid["solvers"] = [resolve(s) for s in grid["solvers"]]
+    _check_worlds(grid, where, tube)
+    return grid
+
+
+def _check_worlds(grid: dict[str, list[Any]], where: str, tube: bool) -> None:
+    """What the grid's worlds must hold.
+
+    The safe set's size; each track (loaded now, not in a worker); its tube in each
+    constraint form where ``tube``; MPC's lead within its length.
+    """
     if max(grid["safe_set_laps"]) * max(grid["safe_set_points"]) > MAX_SAFE_SET_POINTS:
         raise ConfigError(f"{where}: safe_set_laps {max(grid['safe_set_laps'])} with "
                           f"safe_set_points {max(grid['safe_set_points'])} makes more than "
                           f"{MAX_SAFE_SET_POINTS} safe-set points")
-    grid["solvers"] = [resolve(s) for s in grid["solvers"]]
-    tracks = [load_track(track) for track in grid["tracks"]]  # bad ones fail now, not later
+    tracks = [load_track(track) for track in grid["tracks"]]
     if tube:
         check_tracks(tracks, grid["constraints"])
-    return grid
+    longest = max((v for v in grid["mpc_lead"] if v is not None), default=0.0)
+    for track in tracks:
+        if longest > track.length:
+            raise ConfigError(f"{where}: mpc_lead {longest:g} m is longer than track "
+                              f"'{track.name}' ({track.length:.4g} m): the target would lap it")
 
 
 def _check_values(key: str, kind: type, values: Any, where: str) -> None:
@@ -168,13 +191,13 @@ def _check_values(key: str, kind: type, values: Any, where: str) -> None:
     Names are one line each; numbers run from 1 to their :data:`GRID_LIMITS`.
     """
     if not isinstance(values, list) or not 0 < len(values) <= MAX_GRID_VALUES or \
-            any(type(v) is not kind for v in values):
+            any(type(v) is not kind and not (kind is float and type(v) is int) for v in values):
         raise ConfigError(f"{where}: grid '{key}' must be a non-empty list of "
                           f"{kind.__name__}s (at most {MAX_GRID_VALUES}), got {_shown(values)}")
     if kind is str and any(not v.isprintable() or len(v) > 1000 for v in values):
         raise ConfigError(f"{where}: grid '{key}' values must be one line of printable text")
     limit = GRID_LIMITS.get(key)
-    if limit is not None and any(not 1 <= v <= limit for v in values):
+    if limit is not None and any(not 1 <= v <= limit for v in values):  # NaN fails too
         raise ConfigError(f"{where}: grid '{key}' values must be at least 1 and at most "
                           f"{limit}, got {_shown(values)}")
 
@@ -195,10 +218,11 @@ def _points(controllers: list[str], grid: dict[str, list[Any]]) -> list[Point]:
             points.append(Point(Case("lqr", None, None, None, track, None), track, n, k, 1))
             continue
         safe_set_laps = grid["safe_set_laps"] if controller == "lmpc" else [1]
-        for constraints, solver, mode, profile, form, history in itertools.product(
+        leads = grid["mpc_lead"] if controller == "mpc" else [None]
+        for constraints, solver, mode, profile, form, history, lead in itertools.product(
                 grid["constraints"], grid["solvers"], grid["modes"], grid["profiles"],
-                grid["forms"], safe_set_laps):
+                grid["forms"], safe_set_laps, leads):
             case = Case(controller, solver, mode, profile, track, constraints, form,
                         safe_set_laps=history)
-            points.append(Point(case, track, n, k, laps if controller == "lmpc" else 1))
+            points.append(Point(case, track, n, k, laps if controller == "lmpc" else 1, lead))
     return list(dict.fromkeys(points))
