@@ -3,7 +3,7 @@
 The answers (:mod:`.tradeoff_answers`) come first, one row per solver and constraint form
 (and QP form): the loosest sufficient tolerance and the smallest sufficient budget, what
 each costs per step, and what the 20 Hz period buys. Then every point beside the exact
-reference, and the figures (:mod:`.tradeoff_figures`).
+reference (:mod:`.tradeoff_points`), and the figures (:mod:`.tradeoff_figures`).
 """
 
 from __future__ import annotations
@@ -20,11 +20,11 @@ from qpbench.report.tradeoff_answers import (
     Entry,
     Group,
     call,
-    excursion,
     groups,
     iteration_cost,
     last_lap,
 )
+from qpbench.report.tradeoff_points import ms_text, points_table, rung_text
 from qpbench.results.files import atomic_write, load_results
 from qpbench.results.schema import Bool, ListOf, MapOf, Num, Obj, SchemaError, Str, check
 
@@ -69,7 +69,7 @@ def write_tradeoff_report(out: Path) -> Path:
     units = doc["meta"]["tradeoff"].get("budget_units", {})
     across = "across_machines" in doc["meta"]["tradeoff"]
     lines = _head(doc) + answer_table(gs) + other_optima(gs) + _units(units) \
-        + _twenty_hertz(gs, units, across) + _points(doc)
+        + _twenty_hertz(gs, units, across) + points_table(doc)
     lines += figs.draw_all(gs, doc, out / "figures", out)
     path = out / "report.md"
     atomic_write(path, ("\n".join(lines) + "\n").encode())
@@ -142,20 +142,10 @@ def _machines(shared: list[dict[str, Any]] | None) -> list[str]:
     return lines
 
 
-def _rung(value: float | None, axis: str) -> str:
-    if value is None:
-        return "none sufficient"
-    return f"{int(value)}" if axis == "budget" else f"{value:g}"
-
-
 def _cost(entry: Entry | None) -> str:
     if entry is None:
         return "-"
-    return f"{_ms(call(entry, 'median'))} / {_ms(call(entry, 'p99'))}"
-
-
-def _ms(value: float | None) -> str:
-    return "-" if value is None else f"{value:.2f}"
+    return f"{ms_text(call(entry, 'median'))} / {ms_text(call(entry, 'p99'))}"
 
 
 def answer_table(gs: list[Group]) -> list[str]:
@@ -171,7 +161,7 @@ def answer_table(gs: list[Group]) -> list[str]:
             why = g.unanswered(axis)
             rung = None if why else g.answer(axis)
             short = g.unflown(axis) if not why and rung is None else None
-            text = why or _rung(rung, axis) + (f" ({short}: the decisive one is not)"
+            text = why or rung_text(rung, axis) + (f" ({short}: the decisive one is not)"
                                                if short else "")
             cells += [text, "-" if why else _cost(g.at(axis, rung))]
         lines.append(f"| {g.solver} | {g.constraints} | {g.form} | {ref} | "
@@ -195,13 +185,13 @@ def other_optima(gs: list[Group]) -> list[str]:
         own = g.answer("tolerance", reference=lap)
         lines.append(
             f"- {g.solver} ({g.constraints}{form}): at its tightest tolerance, "
-            f"{_rung(point['params']['value'], 'tolerance')}, its answers passed the "
+            f"{rung_text(point['params']['value'], 'tolerance')}, its answers passed the "
             f"harness's check on {s['count'] - s['failed']} of {s['count']} steps, yet its "
             f"last lap is {lap:.2f} s, {(lap - g.reference) / g.reference:+.2%} on the "
             "reference's: an exact solve that picks another optimal vertex (LMPC's minimiser "
             "is not unique) learns other laps, so 'none sufficient' says that its closed loop "
             "differs, not that it is inexact. Against its own tightest rung the loosest "
-            f"tolerance within {LAP_MARGIN:.0%} is {_rung(own, 'tolerance')}.")
+            f"tolerance within {LAP_MARGIN:.0%} is {rung_text(own, 'tolerance')}.")
     return lines + [""] if lines else []
 
 
@@ -249,69 +239,3 @@ def _twenty_hertz(gs: list[Group], units: dict[str, str], across: bool) -> list[
     return ["The per-iteration cost is fitted to each point's median call time against its "
             f"median iterations (a fixed cost per call plus one per iteration).{where}", "",
             *[f"- {twenty_hertz(g, units)}" for g in gs], ""]
-
-
-def _points(doc: dict[str, Any]) -> list[str]:
-    lines = ["## Points", "", "| case | axis | rung | status | last lap (s) | vs reference | "
-             "most outside (m) | failed solves | answers applied / shifted | solver ms a step "
-             "(call + form) median / p99 / max | median iterations |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    points = [c for c in doc["cases"] if isinstance(c.get("params"), dict)
-              and c["params"].get("axis") in _AXES and c["solver"]]
-    refs = {c["constraints"]: [lap["lap_time_s"] for lap in c["laps"]]
-            for c in points if c["params"]["axis"] == "reference"}
-    for c in sorted(points, key=_grid_order):
-        lines.append(_point_row(c, refs.get(c["constraints"]),
-                                int(doc["meta"]["tradeoff"]["spec"]["laps"])))
-    return lines + [""]
-
-
-_AXES = ("reference", "tolerance", "budget")
-
-
-def _grid_order(c: Entry) -> tuple[str, str, str, int, float]:
-    """Where a point's row goes: the grid's order, not the order the points finished in.
-
-    Per QP form and constraint form the reference first, then each solver's ladders, the
-    tolerances loose to tight and the budgets small to large.
-    """
-    p = c["params"]
-    rung = -p["value"] if p["axis"] == "tolerance" and p["value"] is not None else \
-        (p["value"] or 0.0)
-    solver = "" if p["axis"] == "reference" else c["solver"]
-    return p["form"], c["constraints"], solver, _AXES.index(p["axis"]), rung
-
-
-def _point_row(c: Entry, ref_laps: list[float] | None, laps: int) -> str:
-    """A point's row: its last lap beside the reference's lap of the same number.
-
-    That is the last one, unless the point stopped early: then the row says which lap of
-    how many it is.
-    """
-    p, s = c["params"], c["solves"]
-    lap = c["laps"][-1]["lap_time_s"] if c["laps"] and c["laps"][-1].get("completed", True) \
-        else None  # a lap that ended outside the tube is no lap time
-    number = len(c["laps"])
-    ref = ref_laps[number - 1] if ref_laps and 0 < number <= len(ref_laps) else None
-    versus = "-" if lap is None or not ref else f"{(lap - ref) / ref:+.2%}"
-    shown = "-" if lap is None else f"{lap:.2f}" + ("" if number == laps else
-                                                     f" (lap {number} of {laps})")
-    reasons = ", ".join(f"{k} {v}" for k, v in sorted(s.get("failures_by_reason", {}).items()))
-    applied = s.get("failed_answers_applied", 0)
-    iters = s["iterations"].get("median")
-    form = "" if p.get("form", "sparse") == "sparse" else f"/{p['form']}"
-    return (f"| {c['solver']}/{c['constraints']}{form} | {p['axis']} | "
-            f"{_rung(p['value'], p['axis'])} "
-            f"| {_status(c)} | {shown} | {versus} | "
-            f"{excursion(c):.3f} | {s['failed']}{f' ({reasons})' if reasons else ''} | "
-            f"{applied} / {s['failed'] - applied} | {_ms(call(c, 'median'))} / "
-            f"{_ms(call(c, 'p99'))} / {_ms(call(c, 'max'))} | "
-            f"{'-' if iters is None else f'{iters:g}'} |")
-
-
-def _status(c: Entry) -> str:
-    """A point's status, with why it failed (shortened, one table cell)."""
-    if not c["error"]:
-        return str(c["status"])
-    why = " ".join(str(c["error"]).replace("|", "/").split())
-    return f"{c['status']}: {why if len(why) <= 60 else why[:57] + '...'}"
