@@ -42,6 +42,12 @@ def _world(track: str, horizon: int, safe_set_points: int, mpc_lead: float) -> W
     return World(load_track(track), horizon, safe_set_points, mpc_lead=mpc_lead)
 
 
+def world_of(point: Point) -> World:
+    """The world a point flies in, shared by this worker's points of the same world."""
+    lead = MPC_LEAD_M if point.mpc_lead is None else point.mpc_lead
+    return _world(point.track, point.horizon, point.safe_set_points, lead)
+
+
 def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: float | None = None,
               solve_limit_s: float = DEFAULTS.solve_limit_s,
               on_failure: str = DEFAULTS.on_failure) -> CaseRun:
@@ -56,8 +62,7 @@ def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: floa
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1):
-        world = _world(point.track, point.horizon, point.safe_set_points,
-                       MPC_LEAD_M if point.mpc_lead is None else point.mpc_lead)
+        world = world_of(point)
         options = RunOptions(laps=point.laps, settings=settings, solve_limit_s=solve_limit_s,
                              on_failure=on_failure)
         if timeout_s is None:

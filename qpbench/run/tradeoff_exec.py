@@ -32,6 +32,6 @@ def execute(points: list[TradeoffPoint], settings: Settings, on_failure: str, jo
         return
     if scheduler is None:
         first = points[0]  # its world's LQR lap, before the fork
-        _ = sweep._world(first.track, first.horizon, first.safe_set_points).lqr_lap
+        _ = sweep.world_of(first).lqr_lap
     sweep.execute(list(points), settings, jobs, scheduler, on_done, timeout_s, solve_limit_s,
                   on_failure)
