@@ -157,6 +157,21 @@ def _add_run_cases(run: argparse.ArgumentParser) -> None:
     run.add_argument("--track", default=d.track, help="a bundled track name or a TOML file")
     run.add_argument("--laps", type=opt.positive_int, default=d.laps,
                      help=f"LMPC laps (default {d.laps})")
+    _add_run_world(run)
+    _add_modes_profiles(run)
+    run.add_argument("--constraints", default=forms,
+                     help=f"track constraint form(s): paper, safe (default {forms})")
+    qp_forms = ",".join(DEFAULTS.forms)
+    run.add_argument("--forms", default=qp_forms,
+                     help="the QP form(s) handed to the solvers: sparse, condensed (states "
+                          "eliminated, dense), stagewise (per-stage, for OCP solvers); a "
+                          "solver that does not take a form records its case as "
+                          f"unsupported (default {qp_forms})")
+
+
+def _add_run_world(run: argparse.ArgumentParser) -> None:
+    """The world the cases fly in: horizon, MPC's lead, LMPC's safe set, the plant."""
+    d = DEFAULTS
     run.add_argument("--horizon", type=opt.int_up_to(MAX_HORIZON, "steps of 50 ms: 50 s ahead"),
                      default=d.horizon, metavar="N",
                      help=f"MPC and LMPC horizon, 1 to {MAX_HORIZON} (default {d.horizon})")
@@ -179,15 +194,6 @@ def _add_run_cases(run: argparse.ArgumentParser) -> None:
     run.add_argument("--plant-file", type=Path, default=None, metavar="FILE",
                      help="the nonlinear plant's parameters, TOML (default: the bundled "
                           "nonlinear.toml)")
-    _add_modes_profiles(run)
-    run.add_argument("--constraints", default=forms,
-                     help=f"track constraint form(s): paper, safe (default {forms})")
-    qp_forms = ",".join(DEFAULTS.forms)
-    run.add_argument("--forms", default=qp_forms,
-                     help="the QP form(s) handed to the solvers: sparse, condensed (states "
-                          "eliminated, dense), stagewise (per-stage, for OCP solvers); a "
-                          "solver that does not take a form records its case as "
-                          f"unsupported (default {qp_forms})")
 
 
 def _add_run_limits(run: argparse.ArgumentParser) -> None:

@@ -14,12 +14,13 @@ from qpbench import __version__
 from qpbench.cli import options as opt
 from qpbench.cli.parser import MAX_SAFE_SET_LAPS, MAX_SAFE_SET_POINTS
 from qpbench.cli.progress import OnLap, RunProgress
-from qpbench.control.scenario import CONSTRAINTS, World, check_tracks
+from qpbench.control.scenario import CONSTRAINTS, World, check_lead, check_tracks
 from qpbench.errors import UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
 from qpbench.results.files import ResultsWriter, metadata
 from qpbench.results.inputs import check_unchanged, run_inputs
+from qpbench.results.laps import lap_time
 from qpbench.results.outdir import (
     LOCK_NAME,
     check_dir_target,
@@ -81,9 +82,7 @@ def plan(args: argparse.Namespace) -> Plan:
     needs_solver = any(c != "lqr" for c in controllers)
     if needs_solver:  # LQR has no tube
         check_tracks([track], forms)
-    if args.mpc_lead > track.length:
-        raise UsageError(f"--mpc-lead {args.mpc_lead:g} m is longer than track "
-                         f"'{track.name}' ({track.length:.4g} m): the target would lap it")
+    check_lead(args.mpc_lead, track, "--mpc-lead")
     versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
     laps = opt.whole_numbers(args.safe_set_laps, "safe-set-laps", MAX_SAFE_SET_LAPS)
     if max(laps) * args.safe_set_points > MAX_SAFE_SET_POINTS:
@@ -281,7 +280,7 @@ def _case_meta(entry: dict[str, Any], recorded_laps: int | None = None) -> dict[
 
 def _case_line(entry: dict[str, Any]) -> str:
     laps = entry["laps"]
-    times = ", ".join(f"{lap['lap_time_s']:.2f} s" + ("" if lap.get("completed", True) else
+    times = ", ".join(f"{lap['lap_time_s']:.2f} s" + ("" if lap_time(lap) is not None else
                                                      " (not finished)") for lap in laps[-3:])
     worst = max((lap["max_track_violation_m"] for lap in laps), default=0.0)
     head = f"{entry['id']}: {entry['status']}"

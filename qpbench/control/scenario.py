@@ -123,6 +123,13 @@ class ConstraintForm:
                 f"(a track over {2 * self.margin:g} m wide and high, or --constraints paper)")
 
 
+def check_lead(lead: float, track: Track, what: str) -> None:
+    """MPC's target ``lead`` must lie within one lap of ``track`` (``what`` names the lead)."""
+    if lead > track.length:
+        raise ConfigError(f"{what} {lead:g} m is longer than track '{track.name}' "
+                          f"({track.length:.4g} m): the target would lap it")
+
+
 def check_tracks(tracks: Iterable[Track], constraints: Iterable[str]) -> None:
     """Each track leaves a tube in each constraint form (:meth:`ConstraintForm.check_track`)."""
     forms = [ConstraintForm.named(name) for name in constraints]

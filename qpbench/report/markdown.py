@@ -8,7 +8,6 @@ in ``DIR/figures/``. It runs at the end of every ``qpbench run`` and again with
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -138,7 +137,7 @@ def _figures(track: Track, cases: list[dict[str, Any]], shown: list[Flown],
     margin = max((c.get("margin_m") or 0.0 for c in cases), default=0.0)
     drawn = {"track": lap_figures.track_3d(track, shown, colours, margin,
                                            fig_dir / "track.png")}
-    curves = {c["id"]: [math.nan if t is None else t for t in map(lap_time, c["laps"])]
+    curves = {c["id"]: [float("nan") if t is None else t for t in map(lap_time, c["laps"])]
               for c in cases if c["controller"] == "lmpc" and c["laps"]}
     lqr = next((lap_time(c["laps"][0]) for c in cases
                 if c["controller"] == "lqr" and c["laps"]), None)

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from qpbench.report.tradeoff_answers import Entry, call, excursion
+from qpbench.results.laps import last_lap_time
 
 
 def points_table(doc: dict[str, Any]) -> list[str]:
@@ -52,8 +53,7 @@ def _point_row(c: Entry, ref_laps: list[float] | None, laps: int) -> str:
     how many it is.
     """
     p, s = c["params"], c["solves"]
-    lap = c["laps"][-1]["lap_time_s"] if c["laps"] and c["laps"][-1].get("completed", True) \
-        else None  # a lap that ended outside the tube is no lap time
+    lap = last_lap_time(c)  # a lap that ended outside the tube is no lap time
     number = len(c["laps"])
     ref = ref_laps[number - 1] if ref_laps and 0 < number <= len(ref_laps) else None
     versus = "-" if lap is None or not ref else f"{(lap - ref) / ref:+.2%}"

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from formulations.forms import FORMS
-from qpbench.control.scenario import CONSTRAINTS, check_tracks
+from qpbench.control.scenario import CONSTRAINTS, check_lead, check_tracks
 from qpbench.errors import ConfigError
 from qpbench.results.readers import Unreadable, one_line, read_bounded
 from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case
@@ -180,9 +180,7 @@ def _check_worlds(grid: dict[str, list[Any]], where: str, tube: bool) -> None:
         check_tracks(tracks, grid["constraints"])
     longest = max((v for v in grid["mpc_lead"] if v is not None), default=0.0)
     for track in tracks:
-        if longest > track.length:
-            raise ConfigError(f"{where}: mpc_lead {longest:g} m is longer than track "
-                              f"'{track.name}' ({track.length:.4g} m): the target would lap it")
+        check_lead(longest, track, f"{where}: mpc_lead")
 
 
 def _check_values(key: str, kind: type, values: Any, where: str) -> None:
