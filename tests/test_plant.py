@@ -77,6 +77,52 @@ def test_with_drag_one_step_is_the_exact_flow_to_rk4s_accuracy():
     assert np.array_equal(step[[S.TH1, S.DTH1]], (MODEL.A @ x + MODEL.B @ u)[[S.TH1, S.DTH1]])
 
 
+states = st.lists(st.floats(-0.7, 0.7), min_size=10, max_size=10)
+inputs = st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(0, 20))
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(x=states, u=inputs, substeps=st.integers(1, 4),
+       drag=st.tuples(*[st.floats(0, 2)] * 3), error=st.floats(-0.3, 0.3))
+def test_linearise_is_the_steps_exact_jacobian_and_value(x, u, substeps, drag, error):
+    """About any state and input: the Jacobians of :meth:`step` and its value there."""
+    x, u = np.array(x), np.array(u)
+    plant = NonlinearPlant(MODEL, PlantParameters(drag=drag, thrust_map_error=error,
+                                                  substeps=substeps, max_thrust=40.0))
+    A, B, c = plant.linearise(x[None], u[None])
+    fd_A, fd_B = jacobians(plant, x, u)
+    assert np.allclose(A[0], fd_A, atol=1e-7) and np.allclose(B[0], fd_B, atol=1e-7)
+    assert np.allclose(A[0] @ x + B[0] @ u + c[0], plant.step(x, u), atol=1e-12)
+    A_mask, B_mask = plant.jacobian_pattern()
+    assert not np.any((A[0] != 0) & ~A_mask) and not np.any((B[0] != 0) & ~B_mask)
+
+
+def test_linearise_at_hover_is_the_models_step():
+    """At hover with no error and no drag the Jacobians are the paper's (as it prints them)."""
+    plant = NonlinearPlant(MODEL)
+    A, B, c = plant.linearise(np.zeros((3, 10)), np.tile(MODEL.hover_input, (3, 1)))
+    for k in range(3):
+        off = np.abs(A[k] - MODEL.A) > 1e-12
+        assert {tuple(i) for i in np.argwhere(off)} <= PRINTED
+        assert np.allclose(B[k], MODEL.B, atol=1e-15)
+        off = np.flatnonzero(np.abs(c[k] - MODEL.C) > 1e-12)  # the paper's -0.0031 of x3
+        assert off.tolist() == [S.X3] and c[k][S.X3] == pytest.approx(-0.2453 * STEP_S / 2)
+
+
+def test_the_bounds_are_a_flyable_box():
+    bounds = PlantParameters(max_tilt=0.4, max_tilt_rate=3.0, max_thrust=18.0).bounds
+    assert bounds.x_hi[S.TH1] == bounds.x_hi[S.TH2] == 0.4 == -bounds.x_lo[S.TH2]
+    assert bounds.x_hi[S.DTH1] == bounds.x_hi[S.DTH2] == 3.0
+    assert bounds.u_lo[U.THRUST] == 0.0 and bounds.u_hi[U.THRUST] == 18.0
+    assert bounds.x_hi[S.X1] == 200.0 and bounds.u_hi[U.PITCH] == 15.0
+
+
+@pytest.mark.parametrize("tilt, thrust", [(0.6, 20.0), (0.5, 15.0), (1.5, 1000.0)])
+def test_a_tilt_at_which_full_thrust_cannot_hold_altitude_is_refused(tilt, thrust):
+    with pytest.raises(ValueError, match="holding altitude with a 5% margin"):
+        PlantParameters(max_tilt=tilt, max_thrust=thrust)
+
+
 def test_the_thrust_turns_with_the_actual_attitude():
     plant = NonlinearPlant(MODEL)
     x = np.zeros(10)
@@ -117,7 +163,8 @@ def test_the_bundled_file_is_documented_and_valid():
     params = parse_plant(text, "'nonlinear'")
     assert params.drag == (0.05, 0.05, 0.05) and params.thrust_map_error == -0.03
     assert params.gravity == pytest.approx(0.2453 / STEP_S)
-    for key in ("gravity", "thrust_gain", "thrust_map_error", "drag", "substeps"):
+    for key in ("gravity", "thrust_gain", "thrust_map_error", "drag", "substeps", "max_tilt",
+                "max_tilt_rate", "max_thrust"):
         assert f"\n{key} = " in text
 
 
@@ -134,6 +181,10 @@ GOOD = bundled_plant_file()
     (("gravity = 9.812", "gravity = nan"), "must be finite"),
     (("gravity = 9.812", "gravity = 9.812\nmass = 1.0"), "unknown key(s) ['mass']"),
     (("gravity = 9.812", ""), "missing gravity"),
+    (("max_tilt = 0.5", ""), "missing max_tilt"),
+    (("max_tilt = 0.5", "max_tilt = 0.7"), "needs 10.3"),
+    (("max_thrust = 20.0", "max_thrust = -1"), "max_thrust must be in (0, 1000]"),
+    (("max_tilt_rate = 5.0", "max_tilt_rate = inf"), "must be finite"),
     (("gravity = 9.812", "gravity = "), "not valid TOML"),
 ])
 def test_a_malformed_plant_file_is_one_line_naming_it(capsys, tmp_path, edit, fragment):
@@ -169,7 +220,8 @@ def _planned(*args, **kwargs):
     raise Planned
 
 
-PLANT_KEYS = {"gravity", "thrust_gain", "thrust_map_error", "drag", "substeps"}
+PLANT_KEYS = {"gravity", "thrust_gain", "thrust_map_error", "drag", "substeps", "max_tilt",
+              "max_tilt_rate", "max_thrust"}
 
 
 @settings(max_examples=25, deadline=None, database=None, derandomize=True,

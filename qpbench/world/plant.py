@@ -23,15 +23,25 @@ integrated over h with ``substeps`` classical Runge-Kutta (RK4) steps. Its linea
 hover is the paper's model: with :math:`\epsilon = 0` and D = 0 the acceleration is
 constant over a step, so RK4 is exact, and the Jacobians of a step are the paper's A and
 B except where the paper prints :math:`g h^2 / 2 = 0.0030665` as 0.0031.
+
+The attitude and the thrust are held over a step, so the step is linear in the position,
+the velocity and the forcing :math:`a = (1 + \epsilon) k_T u_3 r(\theta) - g e_3` (RK4 on
+:math:`\dot v = a - D v` is a linear map): :meth:`NonlinearPlant.linearise` gives its exact
+Jacobians about any state and input from that map and the derivatives of :math:`r`.
+
+The plant also holds the bounds a quadrotor flies within (:class:`VehicleBounds`): a tilt
+bound on pitch and roll at which full thrust still holds altitude with a margin, a bound
+on their rates, and a thrust from 0 to its maximum. The ``ltv`` model's QPs carry them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
-from qpbench.world.drone import N_STATES, POSITION, VELOCITY, DroneModel, S, U
+from qpbench.world.drone import N_STATES, POSITION, STATE_BOUND, VELOCITY, DroneModel, S, U
 
 PLANTS = ("affine", "nonlinear")
 """The plants ``--plant`` names: the paper's model itself, or :class:`NonlinearPlant`."""
@@ -39,6 +49,10 @@ STEP_S = 0.025
 """The model's own integration period, its position rows' 0.025 per step."""
 ATTITUDE = ((S.TH1, S.DTH1), (S.TH2, S.DTH2))
 """The attitude loop's states of each horizontal axis."""
+HOLD_MARGIN = 1.05
+"""Full thrust at the tilt bound on both axes must hold at least this much of gravity."""
+ATTITUDE_INPUT_BOUND = (15.0, 5.0)
+"""The attitude commands' bounds, the paper's (the tilt and its rate bound the attitude)."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +64,12 @@ class PlantParameters:
     thrust_map_error: float = 0.0
     drag: tuple[float, float, float] = (0.0, 0.0, 0.0)
     substeps: int = 1
+    max_tilt: float = 0.5
+    """Bound on pitch and on roll, rad."""
+    max_tilt_rate: float = 5.0
+    """Bound on the pitch and roll rates, rad/s."""
+    max_thrust: float = 20.0
+    """The thrust input's upper bound (its lower bound is 0), in units of u3."""
 
     def __post_init__(self) -> None:
         for name, low, high in (("gravity", 0.0, 100.0), ("thrust_gain", 0.0, 100.0)):
@@ -65,6 +85,54 @@ class PlantParameters:
                              f"got {self.drag}")
         if not 1 <= self.substeps <= 100:
             raise ValueError(f"PlantParameters.substeps must be 1 to 100, got {self.substeps}")
+        self._check_bounds()
+
+    def _check_bounds(self) -> None:
+        """The vehicle's bounds: finite, in range, and full thrust holds altitude at the tilt."""
+        for name, low, high in (("max_tilt", 0.0, np.pi / 2), ("max_tilt_rate", 0.0, 50.0),
+                                ("max_thrust", 0.0, 1000.0)):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and low < value <= high):
+                raise ValueError(f"PlantParameters.{name} must be in ({low:g}, {high:g}], got "
+                                 f"{value}")
+        lift = self.vertical_capacity()
+        if lift < HOLD_MARGIN * self.gravity:
+            raise ValueError(
+                f"PlantParameters.max_tilt {self.max_tilt:g} rad with max_thrust "
+                f"{self.max_thrust:g} leaves {lift:.4g} m/s^2 of vertical thrust at the tilt "
+                f"bound on both axes; holding altitude with a {HOLD_MARGIN - 1:.0%} margin "
+                f"needs {HOLD_MARGIN * self.gravity:.4g}")
+
+    def vertical_capacity(self) -> float:
+        """The vertical thrust acceleration at full thrust, tilted to the bound on both axes."""
+        return ((1.0 + self.thrust_map_error) * self.thrust_gain * self.max_thrust
+                * np.cos(self.max_tilt) ** 2)
+
+    @property
+    def bounds(self) -> VehicleBounds:
+        """The bounds the vehicle flies within, as box bounds on the model's state and input."""
+        return VehicleBounds.of(self)
+
+
+@dataclass(frozen=True)
+class VehicleBounds:
+    """Box bounds of a vehicle on the model's ten states and three inputs."""
+
+    x_lo: np.ndarray = field(repr=False)
+    x_hi: np.ndarray = field(repr=False)
+    u_lo: np.ndarray = field(repr=False)
+    u_hi: np.ndarray = field(repr=False)
+
+    @classmethod
+    def of(cls, params: PlantParameters) -> VehicleBounds:
+        """The paper's state box with the tilt and its rate bounded; a thrust of 0 to max."""
+        x_hi = STATE_BOUND.copy()
+        x_hi[[S.TH1, S.TH2]] = params.max_tilt
+        x_hi[[S.DTH1, S.DTH2]] = params.max_tilt_rate
+        u_hi = np.array([*ATTITUDE_INPUT_BOUND, params.max_thrust])
+        u_lo = -u_hi
+        u_lo[U.THRUST] = 0.0
+        return cls(-x_hi, x_hi, u_lo, u_hi)
 
 
 @dataclass(frozen=True)
@@ -75,10 +143,6 @@ class NonlinearPlant:
     """The affine model whose attitude loops the plant keeps."""
     params: PlantParameters = field(default_factory=PlantParameters)
     name: str = "nonlinear"
-
-    def _acceleration(self, v: np.ndarray, thrust: np.ndarray) -> np.ndarray:
-        p = self.params
-        return thrust - p.gravity * np.array([0.0, 0.0, 1.0]) - np.asarray(p.drag) * v
 
     def _thrust(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The thrust acceleration, turned by the held pitch and roll, m/s^2."""
@@ -92,22 +156,91 @@ class NonlinearPlant:
         """Advance one step: RK4 on position and velocity, the attitude loops as identified."""
         if out is None:
             out = np.empty(N_STATES)
-        thrust = self._thrust(x, u)
+        forcing = self._thrust(x, u) - self.params.gravity * np.array([0.0, 0.0, 1.0])
         pos, vel = x[POSITION].astype(float), x[VELOCITY].astype(float)
         h = STEP_S / self.params.substeps
         for _ in range(self.params.substeps):
-            pos, vel = self._rk4(pos, vel, thrust, h)
+            pos, vel = self._rk4(pos, vel, forcing, h)
         attitude = self.model.A @ x + self.model.B @ u + self.model.C
         out[:] = attitude  # the attitude rows are the model's; its translation is replaced
         out[POSITION], out[VELOCITY] = pos, vel
         return out
 
-    def _rk4(self, pos: np.ndarray, vel: np.ndarray, thrust: np.ndarray,
+    def _rk4(self, pos: np.ndarray, vel: np.ndarray, forcing: np.ndarray,
              h: float) -> tuple[np.ndarray, np.ndarray]:
-        """One classical Runge-Kutta step of ``p' = v``, ``v' = a(v)``."""
-        k1p, k1v = vel, self._acceleration(vel, thrust)
-        k2p, k2v = vel + h / 2 * k1v, self._acceleration(vel + h / 2 * k1v, thrust)
-        k3p, k3v = vel + h / 2 * k2v, self._acceleration(vel + h / 2 * k2v, thrust)
-        k4p, k4v = vel + h * k3v, self._acceleration(vel + h * k3v, thrust)
+        """One classical Runge-Kutta step of ``p' = v``, ``v' = forcing - D v``."""
+        drag = np.asarray(self.params.drag)
+        k1p, k1v = vel, forcing - drag * vel
+        k2p = vel + h / 2 * k1v
+        k2v = forcing - drag * k2p
+        k3p = vel + h / 2 * k2v
+        k3v = forcing - drag * k3p
+        k4p = vel + h * k3v
+        k4v = forcing - drag * k4p
         return (pos + h / 6 * (k1p + 2 * k2p + 2 * k3p + k4p),
                 vel + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
+
+    @cached_property
+    def _translation(self) -> tuple[np.ndarray, np.ndarray]:
+        """The step's linear map of each axis: ``(p+, v+) = M (p, v) + G a``, (3, 2, 2), (3, 2).
+
+        Read off the plant's own RK4 at unit position, velocity and forcing (each axis
+        separately: the drag is diagonal), so the Jacobians are those of :meth:`step`.
+        """
+        h = STEP_S / self.params.substeps
+        columns = []
+        for pos, vel, forcing in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
+            p, v = np.full(3, pos), np.full(3, vel)
+            for _ in range(self.params.substeps):
+                p, v = self._rk4(p, v, np.full(3, forcing), h)
+            columns.append(np.stack([p, v], axis=1))  # (3 axes, 2)
+        M = np.stack(columns[:2], axis=2)  # (3, 2 rows, 2 columns)
+        return M, columns[2]
+
+    def linearise(self, xs: np.ndarray, us: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r"""The step's exact Jacobians about each of K states and inputs, and their offsets.
+
+        Returns ``A`` (K, 10, 10), ``B`` (K, 10, 3) and ``c`` (K, 10) such that
+        :math:`A_k x + B_k u + c_k` is the first-order model of :meth:`step` about
+        ``(xs[k], us[k])`` and equals the step there.
+        """
+        xs, us = np.atleast_2d(xs), np.atleast_2d(us)
+        K = xs.shape[0]
+        p = self.params
+        M, G = self._translation
+        pitch, roll, thrust = xs[:, S.TH1], xs[:, S.TH2], us[:, U.THRUST]
+        sp_, cp, sr, cr = np.sin(pitch), np.cos(pitch), np.sin(roll), np.cos(roll)
+        gain = (1.0 + p.thrust_map_error) * p.thrust_gain
+        direction = np.stack([sp_, cp * sr, cp * cr], axis=1)  # (K, 3)
+        d_pitch = np.stack([cp, -sp_ * sr, -sp_ * cr], axis=1) * (gain * thrust)[:, None]
+        d_roll = np.stack([np.zeros(K), cp * cr, -cp * sr], axis=1) * (gain * thrust)[:, None]
+        A = np.repeat(self.model.A[None], K, axis=0)
+        B = np.repeat(self.model.B[None], K, axis=0)
+        forcing = gain * thrust[:, None] * direction
+        forcing[:, 2] -= p.gravity
+        nxt = np.empty((K, N_STATES))
+        nxt[:] = xs @ self.model.A.T + us @ self.model.B.T + self.model.C
+        for axis, (row_p, row_v) in enumerate(zip(POSITION, VELOCITY)):
+            rows = [row_p, row_v]
+            A[:, rows, :] = 0.0
+            A[:, rows, row_p] = M[axis][:, 0]
+            A[:, rows, row_v] = M[axis][:, 1]
+            A[:, rows, S.TH1] = G[axis] * d_pitch[:, axis, None]
+            A[:, rows, S.TH2] = G[axis] * d_roll[:, axis, None]
+            B[:, rows, :] = 0.0
+            B[:, rows, U.THRUST] = G[axis] * (gain * direction[:, axis])[:, None]
+            state = np.stack([xs[:, row_p], xs[:, row_v]], axis=1)  # (K, 2)
+            nxt[:, rows] = state @ M[axis].T + forcing[:, axis, None] * G[axis]
+        c = nxt - np.einsum("kij,kj->ki", A, xs) - np.einsum("kij,kj->ki", B, us)
+        return A, B, c
+
+    def jacobian_pattern(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where :meth:`linearise`'s ``A`` and ``B`` can be nonzero, at any state and input."""
+        A = self.model.A != 0
+        B = self.model.B != 0
+        for row_p, row_v in zip(POSITION, VELOCITY):
+            for row in (row_p, row_v):
+                A[row, [row_p, row_v, S.TH1, S.TH2]] = True
+                B[row, U.THRUST] = True
+        return A, B

@@ -2,7 +2,9 @@
 
 A plant file has the keys of :class:`qpbench.world.plant.PlantParameters`, every one
 required: ``gravity``, ``thrust_gain``, ``thrust_map_error`` (numbers), ``drag`` (three
-numbers) and ``substeps`` (a whole number); the bundled ``nonlinear.toml`` documents each.
+numbers), ``substeps`` (a whole number), and the bounds the vehicle holds, ``max_tilt``,
+``max_tilt_rate`` and ``max_thrust`` (numbers); the bundled ``nonlinear.toml`` documents
+each.
 Every broken rule is a :class:`~qpbench.errors.ConfigError` of one line naming the file,
 the key and the rule.
 """
@@ -27,7 +29,8 @@ else:  # pragma: no cover
 MAX_PLANT_BYTES = 1 << 16
 """Largest plant file read (64 KiB; the bundled one is under 2 KiB)."""
 _NUMBERS = ("gravity", "thrust_gain", "thrust_map_error")
-_KEYS = {*_NUMBERS, "drag", "substeps"}
+_BOUNDS = ("max_tilt", "max_tilt_rate", "max_thrust")
+_KEYS = {*_NUMBERS, *_BOUNDS, "drag", "substeps"}
 
 
 def bundled_plant_file() -> str:
@@ -76,7 +79,7 @@ def parse_plant(text: str, label: str = "<text>") -> PlantParameters:
     if unknown or missing:
         raise ConfigError(f"{where}: unknown key(s) {sorted(unknown)}" if unknown
                           else f"{where}: missing {', '.join(sorted(missing))}")
-    values = {key: _number(data[key], f"{where}: '{key}'") for key in _NUMBERS}
+    values = {key: _number(data[key], f"{where}: '{key}'") for key in (*_NUMBERS, *_BOUNDS)}
     drag = data["drag"]
     if not isinstance(drag, list) or len(drag) != 3:
         raise ConfigError(f"{where}: 'drag' must be an array of three numbers (x1, x2, x3)")
@@ -86,7 +89,8 @@ def parse_plant(text: str, label: str = "<text>") -> PlantParameters:
     d1, d2, d3 = (_number(d, f"{where}: 'drag'") for d in drag)
     try:
         return PlantParameters(values["gravity"], values["thrust_gain"],
-                               values["thrust_map_error"], (d1, d2, d3), substeps)
+                               values["thrust_map_error"], (d1, d2, d3), substeps,
+                               *(values[key] for key in _BOUNDS))
     except ValueError as exc:
         raise ConfigError(f"{where}: {str(exc).removeprefix('PlantParameters.')}") from None
 
