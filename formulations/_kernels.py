@@ -65,6 +65,40 @@ def write_horizon(
                     A_data[normal_pos[r, k, p, c]] = normals[first + k, p, c]
 
 
+class StageMaps(NamedTuple):
+    """A time-varying horizon's maps, the leading arguments of :func:`write_stages`."""
+
+    dynamics_rows: np.ndarray
+    A_pos: np.ndarray
+    A_rows: np.ndarray
+    A_cols: np.ndarray
+    B_pos: np.ndarray
+    B_rows: np.ndarray
+    B_cols: np.ndarray
+
+
+@njit(cache=True)
+def write_stages(
+    dynamics_rows: np.ndarray, A_pos: np.ndarray, A_rows: np.ndarray, A_cols: np.ndarray,
+    B_pos: np.ndarray, B_rows: np.ndarray, B_cols: np.ndarray, l: np.ndarray, u: np.ndarray,
+    A_data: np.ndarray, A: np.ndarray, B: np.ndarray, c: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Each stage's dynamics ``x_{k+1} - A_k x_k - B_k u_k = c_k``: ``-A_k``, ``-B_k``, ``c_k``.
+
+    ``A_pos[k, e]`` is where entry ``(A_rows[e], A_cols[e])`` of stage ``k``'s ``A`` lives
+    in ``A_data`` (likewise for ``B``); ``dynamics_rows[k]`` are stage ``k``'s rows.
+    """
+    N = dynamics_rows.shape[0]
+    for k in range(N):
+        for e in range(A_rows.size):
+            A_data[A_pos[k, e]] = -A[k, A_rows[e], A_cols[e]]
+        for e in range(B_rows.size):
+            A_data[B_pos[k, e]] = -B[k, B_rows[e], B_cols[e]]
+        for i in range(dynamics_rows.shape[1]):
+            l[dynamics_rows[k, i]] = c[k, i]
+            u[dynamics_rows[k, i]] = c[k, i]
+
+
 @njit(cache=True)
 def gather(
     A_data: np.ndarray, A_changing: np.ndarray, A_values: np.ndarray

@@ -6,6 +6,11 @@ per step, or one per hyperplane pair of each step, by the form). Rows: ``initial
 (:math:`x_1 \dots x_N`), ``input_box``, and ``track`` for the predicted states
 :math:`x_1 \dots x_N`, each linearised about its own point by the caller.
 
+The dynamics are the model's at every stage, or, given a :class:`StagePattern`,
+time-varying: :math:`x_{k+1} - A_k x_k - B_k u_k = c_k` with each stage's own values
+written at every step (:meth:`Horizon.write_stages`) on one fixed pattern, the union of the
+model's and the pattern's entries (an entry that is zero at some stage stays structural).
+
 The track rows take one of two forms (:class:`TrackSlack`):
 
 ``quadratic`` (the paper's eq. 1e/2e, as the authors' experiment wrote it)
@@ -30,7 +35,7 @@ from functools import cached_property
 
 import numpy as np
 
-from formulations._kernels import HorizonMaps
+from formulations._kernels import HorizonMaps, StageMaps
 from formulations.qp import Block, LayoutBuilder, PatternBuilder
 
 TRACK_PAIRS = 2
@@ -66,6 +71,24 @@ class AffineModel:
     def nu(self) -> int:
         """Number of inputs."""
         return self.B.shape[1]
+
+
+@dataclass(frozen=True)
+class StagePattern:
+    """Where a time-varying model's ``A_k`` and ``B_k`` may be nonzero, at any stage."""
+
+    A: np.ndarray
+    """(nx, nx) booleans."""
+    B: np.ndarray
+    """(nx, nu) booleans."""
+
+    def __post_init__(self) -> None:
+        if self.A.dtype != bool or self.B.dtype != bool or self.A.ndim != 2 or self.B.ndim != 2:
+            raise ValueError("StagePattern.A and B must be 2-D boolean masks")
+        nx = self.A.shape[0]
+        if self.A.shape != (nx, nx) or self.B.shape[0] != nx:
+            raise ValueError(f"StagePattern.A must be square and B have its {nx} rows, got "
+                             f"{self.A.shape} and {self.B.shape}")
 
 
 @dataclass(frozen=True)
@@ -116,12 +139,27 @@ class TrackSlack:
 class Horizon:
     """Adds the shared blocks to a layout and pattern, and writes their per-step values."""
 
-    def __init__(self, model: AffineModel, N: int, boxes: Boxes, slack: TrackSlack) -> None:
+    def __init__(self, model: AffineModel, N: int, boxes: Boxes, slack: TrackSlack,
+                 varying: StagePattern | None = None) -> None:
+        """The horizon of ``model``; its stages' dynamics vary where ``varying`` says."""
         if N < 1:
             raise ValueError(f"Horizon.N must be at least 1, got {N}")
         if boxes.x_lo.shape != (model.nx,) or boxes.u_lo.shape != (model.nu,):
             raise ValueError(f"Boxes must have {model.nx} state and {model.nu} input entries")
+        if varying is not None and (varying.A.shape != model.A.shape
+                                    or varying.B.shape != model.B.shape):
+            raise ValueError(f"StagePattern must be {model.A.shape} and {model.B.shape}, got "
+                             f"{varying.A.shape} and {varying.B.shape}")
         self.model, self.N, self.boxes, self.slack = model, N, boxes, slack
+        self.varying = varying
+        """Where the stages' dynamics may differ (None: the model's at every stage)."""
+        A_mask, B_mask = model.A != 0, model.B != 0
+        if varying is not None:
+            A_mask, B_mask = A_mask | varying.A, B_mask | varying.B
+        self._A_entries, self._B_entries = np.nonzero(A_mask), np.nonzero(B_mask)
+        """The dynamics' structural entries of A and B, (rows, columns) each."""
+        self._outside = (~A_mask, ~B_mask)
+        """Where the stages' A and B must be zero."""
 
     def add_blocks(self, layout: LayoutBuilder) -> None:
         """Append the shared variable and row blocks."""
@@ -144,9 +182,9 @@ class Horizon:
         pattern.add("initial", self.initial.index()[0], xi[0], 1.0)
         dyn = self.dynamics.index()  # (N, nx)
         pattern.add("dyn_next", dyn, xi[1:], 1.0)
-        rows, cols = np.nonzero(self.model.A)
+        rows, cols = self._A_entries
         pattern.add("dyn_A", dyn[:, rows], xi[:-1][:, cols], -self.model.A[rows, cols])
-        rows, cols = np.nonzero(self.model.B)
+        rows, cols = self._B_entries
         pattern.add("dyn_B", dyn[:, rows], ui[:, cols], -self.model.B[rows, cols])
         pattern.add("state_box", self.state_box.index(), xi[1:], 1.0)
         pattern.add("input_box", self.input_box.index(), ui, 1.0)
@@ -208,6 +246,33 @@ class Horizon:
             upper_rows=_int_index(upper_rows), normal_pos=_int_index(np.stack(normal_pos)))
         self.last_state = self.x.stop - self.model.nx
         self.last_input = self.u.stop - self.model.nu
+        self.stage_maps: StageMaps | None = None
+        if self.varying is not None:
+            self.stage_maps = StageMaps(
+                dynamics_rows=_int_index(self.dynamics.index()),
+                A_pos=_int_index(positions["dyn_A"]), A_rows=_int_index(self._A_entries[0]),
+                A_cols=_int_index(self._A_entries[1]), B_pos=_int_index(positions["dyn_B"]),
+                B_rows=_int_index(self._B_entries[0]), B_cols=_int_index(self._B_entries[1]))
+
+    def changing_groups(self) -> list[str]:
+        """The pattern groups whose values a step rewrites: the normals, and varying dynamics."""
+        return ["track_normals"] + (["dyn_A", "dyn_B"] if self.varying is not None else [])
+
+    def check_stages(self, A: np.ndarray, B: np.ndarray, c: np.ndarray) -> None:
+        """Raise ``ValueError`` unless ``A``, ``B``, ``c`` are N stages' finite dynamics that fit.
+
+        Every entry outside the pattern must be zero: the pattern is fixed when it is built.
+        """
+        N, nx, nu = self.N, self.model.nx, self.model.nu
+        if self.varying is None:
+            raise ValueError("Horizon.write_stages: this horizon's dynamics do not vary")
+        if A.shape != (N, nx, nx) or B.shape != (N, nx, nu) or c.shape != (N, nx):
+            raise ValueError(f"stages must be A {(N, nx, nx)}, B {(N, nx, nu)} and c "
+                             f"{(N, nx)}, got {A.shape}, {B.shape} and {c.shape}")
+        if not (np.isfinite(A).all() and np.isfinite(B).all() and np.isfinite(c).all()):
+            raise ValueError("stages must be finite")
+        if np.any(A[:, self._outside[0]]) or np.any(B[:, self._outside[1]]):
+            raise ValueError("stages have entries outside the horizon's StagePattern")
 
     def check_step(
         self, x0: np.ndarray, normals: np.ndarray, lower: np.ndarray, upper: np.ndarray

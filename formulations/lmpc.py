@@ -95,7 +95,7 @@ class LMPCFormulation(RecedingQP):
         pattern.add("lambda_box", self.lambda_box.index()[0], lam, 1.0)
 
     def _changing_groups(self) -> list[str]:
-        return ["track_normals", "safe_set"]
+        return [*self.horizon.changing_groups(), "safe_set"]
 
     def _constant_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
         self.terminal.view(l)[:] = 0.0

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from formulations._kernels import ShiftArrays, shift
+from formulations._kernels import ShiftArrays, shift, write_stages
 from formulations.horizon import Horizon
 from formulations.qp import Block, LayoutBuilder, PatternBuilder, QPUpdate, SparseQP, WarmStart
 
@@ -57,12 +57,20 @@ class RecedingQP:
         self._empty = np.zeros(0)
 
     def _bind_shift(self) -> ShiftArrays:
-        """The constant arguments of :func:`formulations._kernels.shift`."""
+        """The constant arguments of :func:`formulations._kernels.shift`.
+
+        With time-varying stages the last state is predicted with the last stage's
+        dynamics, copies that :meth:`write_stages` rewrites in place.
+        """
         horizon, model = self.horizon, self.horizon.model
+        A, B, C = model.A, model.B, model.C
+        if horizon.varying is not None:
+            A, B, C = A.copy(), B.copy(), C.copy()
+        self._last_stage = (A, B, C)
         return ShiftArrays(
             primal_index=_shift_index(self.layout.n, horizon.shifted_variable_blocks()),
             dual_index=_shift_index(self.layout.m, horizon.shifted_row_blocks()),
-            A=model.A, B=model.B, C=model.C, first_state=horizon.x.start,
+            A=A, B=B, C=C, first_state=horizon.x.start,
             last_state=horizon.last_state, last_input=horizon.last_input,
             simplex_vars=np.ascontiguousarray(self._simplex(), dtype=np.int64),
         )
@@ -75,7 +83,7 @@ class RecedingQP:
         raise NotImplementedError
 
     def _changing_groups(self) -> list[str]:
-        return ["track_normals"]
+        return self.horizon.changing_groups()
 
     def _constant_bounds(self, l: np.ndarray, u: np.ndarray) -> None:
         raise NotImplementedError
@@ -101,6 +109,20 @@ class RecedingQP:
         keep = np.flatnonzero((diag != 0) & ~covered)
         pattern.add("diag", keep, keep, diag[keep])
         return pattern.build()[0]
+
+    def write_stages(self, A: np.ndarray, B: np.ndarray, c: np.ndarray) -> None:
+        r"""Write the N stages' dynamics :math:`x_{k+1} = A_k x_k + B_k u_k + c_k`.
+
+        For a horizon with a :class:`~formulations.horizon.StagePattern` only, before the
+        step's own update (MPC's or LMPC's), which gathers them into the step's
+        :class:`~formulations.qp.QPUpdate`. The warm start's last state is predicted with
+        the last stage's. One compiled call (:func:`formulations._kernels.write_stages`).
+        """
+        self.horizon.check_stages(A, B, c)
+        write_stages(*self.horizon.stage_maps, self.qp.l, self.qp.u,  # type: ignore[misc]
+                     self.qp.A.data, A, B, c)
+        last_A, last_B, last_C = self._last_stage
+        last_A[:], last_B[:], last_C[:] = A[-1], B[-1], c[-1]
 
     def warm_start(
         self, z: np.ndarray, y: np.ndarray | None = None, advance: int = 0,
