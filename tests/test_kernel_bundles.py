@@ -19,6 +19,7 @@ from qpbench.world import _kernels as world_kernels
 
 BUNDLES = [
     (formulation_kernels.write_horizon, (formulation_kernels.HorizonMaps,)),
+    (formulation_kernels.write_stages, (formulation_kernels.StageMaps,)),
     (formulation_kernels.write_mpc, (formulation_kernels.MPCWriteArrays,)),
     (formulation_kernels.write_lmpc, (formulation_kernels.LMPCWriteArrays,)),
     (formulation_kernels.shift, (formulation_kernels.ShiftArrays,)),
