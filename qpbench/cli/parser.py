@@ -183,17 +183,23 @@ def _add_run_world(run: argparse.ArgumentParser) -> None:
                      type=opt.int_up_to(MAX_SAFE_SET_POINTS, "states of one lap, 50 ms apart"),
                      help=f"LMPC's K_SS, 1 to {MAX_SAFE_SET_POINTS} "
                           f"(default {d.safe_set_points})")
-    run.add_argument("--safe-set-laps", default="1", metavar="L[,L...]",
+    run.add_argument("--safe-set-laps", default=None, metavar="L[,L...]",
                      help="laps in LMPC's safe set, K_SS points of each; a list makes a case "
-                          "per value (default 1, the paper's)")
-    run.add_argument("--safe-set-from", choices=SAFE_SET_FROM, default="last",
-                     help="which laps a safe set of several takes (default last)")
+                          "per value (default 1, the paper's; 2 with --model ltv)")
+    run.add_argument("--safe-set-from", choices=SAFE_SET_FROM, default=None,
+                     help="which laps a safe set of several takes (default last; fastest "
+                          "with --model ltv)")
     run.add_argument("--plant", default="affine", metavar="PLANT",
                      help="what the laps are flown on: affine (the controllers' model, the "
                           "paper's) or nonlinear (default affine)")
     run.add_argument("--plant-file", type=Path, default=None, metavar="FILE",
-                     help="the nonlinear plant's parameters, TOML (default: the bundled "
-                          "nonlinear.toml)")
+                     help="the nonlinear plant's parameters and bounds, TOML (default: the "
+                          "bundled nonlinear.toml)")
+    run.add_argument("--model", default="affine", metavar="MODEL",
+                     help="what MPC and LMPC predict with: affine (the paper's model at "
+                          "every stage) or ltv (the nonlinear plant linearised along the "
+                          "plan at every step, within the plant file's tilt and thrust "
+                          "bounds; needs --plant nonlinear) (default affine)")
 
 
 def _add_run_limits(run: argparse.ArgumentParser) -> None:

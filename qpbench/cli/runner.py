@@ -14,7 +14,14 @@ from qpbench import __version__
 from qpbench.cli import options as opt
 from qpbench.cli.parser import MAX_SAFE_SET_LAPS, MAX_SAFE_SET_POINTS
 from qpbench.cli.progress import OnLap, RunProgress
-from qpbench.control.scenario import CONSTRAINTS, World, check_lead, check_tracks
+from qpbench.control.ltv import SAFE_SET_DEFAULTS, check_model
+from qpbench.control.scenario import (
+    CONSTRAINTS,
+    World,
+    check_lead,
+    check_tracks,
+    input_range,
+)
 from qpbench.errors import UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
@@ -79,23 +86,35 @@ def plan(args: argparse.Namespace) -> Plan:
     settings = opt.settings(args.set)  # each checked by its solver
     track = load_track(args.track)
     plant = load_plant(args.plant, DroneModel.paper(), args.plant_file)
+    check_model(args.model, plant)
     needs_solver = any(c != "lqr" for c in controllers)
     if needs_solver:  # LQR has no tube
         check_tracks([track], forms)
     check_lead(args.mpc_lead, track, "--mpc-lead")
     versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
+    _model_defaults(args)
     laps = opt.whole_numbers(args.safe_set_laps, "safe-set-laps", MAX_SAFE_SET_LAPS)
     if max(laps) * args.safe_set_points > MAX_SAFE_SET_POINTS:
         raise UsageError(f"--safe-set-laps {max(laps)} with --safe-set-points "
                          f"{args.safe_set_points} makes more than {MAX_SAFE_SET_POINTS} "
                          "safe-set points")
     cases = plan_cases(controllers, solvers if needs_solver else [], modes, profiles, forms,
-                       track.name, safe_set_laps=laps, plant=args.plant, forms=qp_forms)
+                       track.name, safe_set_laps=laps, plant=args.plant, forms=qp_forms,
+                       model=args.model)
     solver_cases = [c for c in cases if c.solver is not None]
     if args.record is not None and len(solver_cases) != 1:
         raise UsageError(f"--record needs exactly one MPC or LMPC case, the options make "
                              f"{len(solver_cases)}")
     return Plan(cases, solvers, modes, profiles, settings, versions, track, plant)
+
+
+def _model_defaults(args: argparse.Namespace) -> None:
+    """The safe set's laps and rule where the options leave them: the model's defaults."""
+    laps, rule = SAFE_SET_DEFAULTS[args.model]
+    if args.safe_set_laps is None:
+        args.safe_set_laps = str(laps)
+    if args.safe_set_from is None:
+        args.safe_set_from = rule
 
 
 def run_command(args: argparse.Namespace, argv: list[str]) -> int:
@@ -126,11 +145,13 @@ def _check_record(args: argparse.Namespace) -> None:
 
 def _run_cases(args: argparse.Namespace, p: Plan, writer: ResultsWriter) -> None:
     """Fly every case not finished yet, each saved as it ends."""
-    world = World(p.track, args.horizon, args.safe_set_points, p.plant, args.mpc_lead)
+    world = World(p.track, args.horizon, args.safe_set_points, p.plant, args.mpc_lead,
+                  args.model)
     options = RunOptions(laps=args.laps, settings=p.settings,
                          limits=LapLimits(max_excursion_m=args.max_excursion),
                          budget_ms=args.budget_ms, solve_limit_s=args.solve_timeout,
-                         on_failure=args.on_failure, safe_set_from=args.safe_set_from)
+                         on_failure=args.on_failure, safe_set_from=args.safe_set_from,
+                         input_bounds=input_range(args.model, p.plant))
     progress = RunProgress(args.quiet)
     todo = _todo(args, p.cases, writer.finished, options, p.replays)
     _fly(args, world, todo, progress, _CaseDone(args, writer, progress, p.replays))
@@ -245,7 +266,7 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
             "inputs": run_inputs(track, args.track, _track_file(args.track)),
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
             "world": {"horizon": args.horizon, "safe_set_points": args.safe_set_points,
-                      "mpc_lead_m": args.mpc_lead},
+                      "mpc_lead_m": args.mpc_lead, "model": args.model},
             "solve_timeout_s": None if args.in_process else args.solve_timeout,
             "plant": {"name": args.plant,
                       "params": None if p.plant is None else asdict(p.plant.params)}}

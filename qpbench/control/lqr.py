@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpbench.errors import QPBenchError
-from qpbench.world.drone import N_STATES, POSITION, DroneModel
+from qpbench.world.drone import N_STATES, POSITION, DroneModel, S, U
 from qpbench.world.waypoints import Waypoints
 
 RICCATI_TOL = 1e-10
@@ -124,3 +124,46 @@ class LQRController:
             self.target_s += self.rule.advance
             self._x_ref = self._reference(self.target_s)
         return self.gain.K_lin @ (x - self._x_ref) + self.gain.K_aff
+
+
+HELD_TILT_SHARE = 0.6
+"""The saturated LQR's attitude commands stop at the command that holds this share of the
+tilt bound: the attitude loop overshoots a step of its command, and on the paper track at
+a 0.5 rad bound the saturated LQR's largest tilt was 0.43 rad (85 % of it)."""
+
+
+def held_tilt_per_command(model: DroneModel) -> float:
+    r"""The pitch a constant pitch command holds once its attitude loop settles, rad per unit.
+
+    :math:`[(I - A_\theta)^{-1} B_\theta]_\theta` of the first horizontal axis (the second's
+    loop is the same): 0.499 for the paper's loop.
+    """
+    loop = [S.TH1, S.DTH1]
+    A = model.A[np.ix_(loop, loop)]
+    B = model.B[loop, U.PITCH]
+    return float(np.linalg.solve(np.eye(2) - A, B)[0])
+
+
+class SaturatedLQR:
+    """The LQR with its inputs clipped into a vehicle's range, as actuators clip them.
+
+    The attitude commands are clipped at the one that holds :data:`HELD_TILT_SHARE` of the
+    tilt bound, the thrust into ``[lo, hi]``: the LQR is not a constrained controller, so
+    the lap itself reports the tilt and thrust it flew.
+    """
+
+    def __init__(self, lqr: LQRController, lo: np.ndarray, hi: np.ndarray,
+                 max_tilt: float) -> None:
+        cap = HELD_TILT_SHARE * max_tilt / held_tilt_per_command(lqr.model)
+        self.lqr = lqr
+        self.lo, self.hi = lo.copy(), hi.copy()
+        for command in (U.PITCH, U.ROLL):
+            self.lo[command], self.hi[command] = max(lo[command], -cap), min(hi[command], cap)
+
+    def reset(self) -> None:
+        """The LQR's own reset."""
+        self.lqr.reset()
+
+    def control(self, x: np.ndarray) -> np.ndarray:
+        """The LQR's input, clipped."""
+        return np.clip(self.lqr.control(x), self.lo, self.hi)

@@ -1,5 +1,11 @@
 """The paper's world, built once per track: model, waypoints, LQR gain, LQR lap.
 
+Or the world of a drone that flies (``model = "ltv"``, on the nonlinear plant): MPC and
+LMPC predict with the plant's equations linearised along their plan at every step
+(:mod:`qpbench.control.ltv`), their QPs carry the bounds the vehicle holds (its plant
+file's tilt, tilt rate and thrust range), and the LQR lap that starts LMPC is flown with
+its inputs clipped into them (:class:`~qpbench.control.lqr.SaturatedLQR`).
+
 Also the QP formulations of MPC and LMPC with the paper's settings (NOTES) in both
 constraint forms (README, The constraint forms), so every case of an experiment is built
 the same way: ``paper``, the authors' QP to the letter, and ``safe``, exact penalties, a
@@ -19,8 +25,10 @@ from formulations.horizon import AffineModel, Boxes, Horizon, TrackSlack
 from formulations.lmpc import LMPCFormulation
 from formulations.mpc import MPCFormulation
 from formulations.terminal import TerminalSlack
-from qpbench.control.lqr import AffineGain, LQRController, affine_lqr
+from qpbench.control.lqr import AffineGain, LQRController, SaturatedLQR, affine_lqr
+from qpbench.control.ltv import AlongThePlan, check_model, stage_pattern
 from qpbench.control.mpc import MPC_LEAD_M, MPCParameters
+from qpbench.control.receding import StepParameters
 from qpbench.control.safe_set import (
     GAMMA_SS,
     SAFE_SET_FROM,
@@ -39,6 +47,7 @@ from qpbench.world.drone import (
     STATE_BOUND,
     DroneModel,
 )
+from qpbench.world.plant import NonlinearPlant
 from qpbench.world.sim import LapResult, Plant, fly_lap
 from qpbench.world.track import Track
 from qpbench.world.waypoints import Waypoints
@@ -138,17 +147,32 @@ def check_tracks(tracks: Iterable[Track], constraints: Iterable[str]) -> None:
             form.check_track(track)
 
 
+def input_range(model: str, plant: Plant | None
+                ) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """The input bounds MPC and LMPC hold in ``model``, as plain numbers.
+
+    The vehicle's (its plant file's) in ``ltv``; None for the paper's symmetric ones.
+    """
+    if model != "ltv" or not isinstance(plant, NonlinearPlant):
+        return None
+    bounds = plant.params.bounds
+    return tuple(bounds.u_lo.tolist()), tuple(bounds.u_hi.tolist())
+
+
 class World:
     """Everything the cases of one track share."""
 
     def __init__(
         self, track: Track, horizon: int = HORIZON, safe_set_points: int = SAFE_SET_POINTS,
-        plant: Plant | None = None, mpc_lead: float = MPC_LEAD_M,
+        plant: Plant | None = None, mpc_lead: float = MPC_LEAD_M, model: str = "affine",
     ) -> None:
         """The world of ``track``; its laps are flown on ``plant``, the model when None.
 
         MPC's target sits ``mpc_lead`` metres ahead of the drone along the centreline.
+        MPC and LMPC predict with ``model``: ``affine``, the paper's, or ``ltv``, the
+        nonlinear ``plant`` linearised along the plan, within its bounds (module docstring).
         """
+        check_model(model, plant)
         if horizon < 1:
             raise ConfigError(f"horizon N must be at least 1, got {horizon}")
         if safe_set_points < 1:
@@ -164,15 +188,27 @@ class World:
         self.boxes = Boxes(-STATE_BOUND, STATE_BOUND, -INPUT_BOUND, INPUT_BOUND)
         self.plant = plant
         """What the laps are flown on when it is not the controllers' model (None)."""
+        self.model_name = model
+        """What MPC and LMPC predict with: ``affine`` or ``ltv``."""
+        self.vehicle: NonlinearPlant | None = None
+        """The plant MPC and LMPC linearise, and whose bounds they hold (``ltv`` only)."""
+        if model == "ltv" and isinstance(plant, NonlinearPlant):
+            self.vehicle = plant
+            bounds = plant.params.bounds
+            self.boxes = Boxes(bounds.x_lo, bounds.x_hi, bounds.u_lo, bounds.u_hi)
 
     @cached_property
     def gain(self) -> AffineGain:
         """The LQR gain with Q = I10, R = I3."""
         return affine_lqr(self.model, np.eye(N_STATES), np.eye(N_INPUTS))
 
-    def lqr_controller(self) -> LQRController:
-        """The paper's LQR chasing its hopping target."""
-        return LQRController(self.model, self.waypoints, self.gain)
+    def lqr_controller(self) -> LQRController | SaturatedLQR:
+        """The paper's LQR chasing its hopping target; saturated to the vehicle's bounds."""
+        lqr = LQRController(self.model, self.waypoints, self.gain)
+        if self.vehicle is None:
+            return lqr
+        return SaturatedLQR(lqr, self.boxes.u_lo, self.boxes.u_hi,
+                            self.vehicle.params.max_tilt)
 
     @cached_property
     def lqr_lap(self) -> LapResult:
@@ -181,8 +217,15 @@ class World:
                        extra_steps=self.K + self.N, plant=self.plant)
 
     def horizon(self, slack: TrackSlack) -> Horizon:
-        """The shared horizon with these track rows."""
-        return Horizon(self.affine, self.N, self.boxes, slack)
+        """The shared horizon with these track rows; its stages vary in the ``ltv`` model."""
+        varying = None if self.vehicle is None else stage_pattern(self.vehicle)
+        return Horizon(self.affine, self.N, self.boxes, slack, varying)
+
+    def along_the_plan(self, params: StepParameters) -> StepParameters:
+        """``params`` as the model flies them: linearised along the plan in ``ltv``."""
+        if self.vehicle is None:
+            return params
+        return AlongThePlan(params, self.vehicle, self.model.hover_input)
 
     def mpc(self, form: ConstraintForm) -> MPCFormulation:
         """Eq. (1) with Q = I, R = I around hover, P from the Riccati solution, Q_mu = I."""
@@ -202,19 +245,21 @@ class World:
                                form.cost_unit, form.relative_cost,
                                step_cost=GAMMA_SS * DT / form.cost_unit)
 
-    def mpc_parameters(self, formulation: MPCFormulation, form: ConstraintForm) -> MPCParameters:
+    def mpc_parameters(self, formulation: MPCFormulation,
+                       form: ConstraintForm) -> StepParameters:
         """MPC's per-step values: its target ahead on the centreline and the form's tube."""
-        return MPCParameters(formulation, self.waypoints, self.mpc_lead, form.margin)
+        return self.along_the_plan(
+            MPCParameters(formulation, self.waypoints, self.mpc_lead, form.margin))
 
     def lmpc_parameters(
         self, formulation: LMPCFormulation, lap: LapResult, form: ConstraintForm
-    ) -> LMPCParameters:
+    ) -> StepParameters:
         """LMPC's per-step values for the lap after ``lap``, whose trajectory is the safe set.
 
         The lap's states and inputs, its extension past the finish line included, with the
         form's tube around them (the paper's recipe: one lap, ``K_SS`` points a step).
         """
-        return LMPCParameters(formulation, self.safe_set(lap, form))
+        return self.along_the_plan(LMPCParameters(formulation, self.safe_set(lap, form)))
 
     def safe_set(self, lap: LapResult, form: ConstraintForm) -> SafeSet:
         """A lap as a safe set, its extension included, with the form's tube."""
@@ -243,10 +288,11 @@ class SafeSetHistory:
         self.laps, self.rule = laps, rule
         self.flown: list[SafeSet] = []
 
-    def next(self, lap: LapResult) -> LMPCParameters | MultiLapParameters:
+    def next(self, lap: LapResult) -> StepParameters:
         """The parameters of the lap after ``lap``, the latest flown."""
         if self.laps == 1 and self.rule == "last":
             return self.world.lmpc_parameters(self.formulation, lap, self.form)
         self.flown.append(self.world.safe_set(lap, self.form))
         chosen = pick_laps(self.flown, self.laps, self.rule)
-        return MultiLapParameters(self.formulation, chosen, self.world.K)
+        return self.world.along_the_plan(
+            MultiLapParameters(self.formulation, chosen, self.world.K))

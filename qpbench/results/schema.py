@@ -182,7 +182,9 @@ STATS = Obj({"median": Num(null=True)},
 """A summary of one quantity over the solves: its median, maybe the tail too."""
 LAP = Obj({"lap_time_s": Num(minimum=0), "max_track_violation_m": Num(minimum=0),
            "max_failure_streak": _COUNT},
-          {"max_input_violation": Num(minimum=0), "max_input_violation_rel": Num(minimum=0)})
+          {"max_input_violation": Num(minimum=0), "max_input_violation_rel": Num(minimum=0),
+           "max_tilt_rad": Num(minimum=0), "max_tilt_rate_rad_s": Num(minimum=0),
+           "min_thrust": Num(), "max_thrust": Num()})
 SOLVES = Obj({"count": _COUNT, "failed": _COUNT, "iterations": STATS, "solve_ms": STATS},
              {"call_ms": STATS, "deadline_misses": _COUNT, "failed_answers_applied": _COUNT,
               "failures_by_reason": MapOf(_COUNT), "deadline_ms": Num(null=True, minimum=0),
@@ -197,7 +199,8 @@ CASE = Obj(
     {"guarded": _TEXT_OR_NULL, "settings": MapOf(Anything(), null=True), "params": PARAMS,
      "on_failure": _TEXT_OR_NULL, "clock": MapOf(Anything(), null=True),
      "margin_m": Num(null=True, minimum=0), "safe_set_laps": Num(whole=True, minimum=1),
-     "safe_set_from": _TEXT_OR_NULL, "plant": _TEXT, "form": _TEXT_OR_NULL},
+     "safe_set_from": _TEXT_OR_NULL, "plant": _TEXT, "form": _TEXT_OR_NULL,
+     "model": _TEXT},
 )
 MACHINE = Obj({"cpu": _TEXT, "cores": Num(whole=True, null=True), "system": _TEXT,
                "release": _TEXT}, {"arch": _TEXT})

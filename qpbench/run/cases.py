@@ -66,6 +66,9 @@ class Case:
     plant: str = "affine"
     """What the laps are flown on: ``affine`` (the model, the paper's) or ``nonlinear``
     (which names the case ``.../nonlinear``)."""
+    model: str = "affine"
+    """What MPC and LMPC predict with: ``affine`` (the paper's) or ``ltv`` (which names the
+    case ``.../ltv``)."""
 
     def __post_init__(self) -> None:
         if self.form is None and self.solver is not None:
@@ -86,6 +89,8 @@ class Case:
             parts.append(f"L{self.safe_set_laps}")
         if self.plant != "affine":
             parts.append(self.plant)
+        if self.model != "affine":
+            parts.append(self.model)
         return "/".join(p for p in parts if p)
 
     @property
@@ -98,6 +103,10 @@ class Case:
 CASE_COLUMNS = ("case", "controller", "solver", "mode", "profile", "constraints")
 """The form is not a column of its own: a case's id names it (all but the sparse form's)."""
 """The names of :attr:`Case.columns`, the first columns of ``solves.csv``."""
+
+
+InputRange = tuple[tuple[float, ...], tuple[float, ...]]
+"""The inputs' lower and upper bounds, as plain numbers (a run's options cross processes)."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +133,9 @@ class RunOptions:
     hold their bounds, else the shifted plan) or ``shifted`` (always the shifted plan)."""
     safe_set_from: str = "last"
     """Which laps a multi-lap safe set takes: the ``last`` flown or the ``fastest``."""
+    input_bounds: InputRange | None = None
+    """The actuators' range each lap's inputs are judged against: the world's (the
+    vehicle's in the ``ltv`` model); None for the paper's ``|u| <= (15, 5, 20)``."""
 
     def __post_init__(self) -> None:
         if self.on_failure not in ON_FAILURE:
@@ -138,16 +150,17 @@ def plan_cases(
     controllers: list[str], solvers: list[str], modes: list[str], profiles: list[str],
     constraints: list[str], track: str, *, safe_set_laps: tuple[int, ...] = (1,),
     plant: str = "affine", forms: tuple[str, ...] | list[str] = ("sparse",),
+    model: str = "affine",
 ) -> list[Case]:
     """Every case the options ask for; LQR once, the others per solver setting and form.
 
     LMPC's cases are made once per ``safe_set_laps``; MPC has no safe set. Every case is
-    flown on ``plant``.
+    flown on ``plant``, MPC and LMPC predicting with ``model``.
     """
     cases = []
     for controller in controllers:
         if controller == "lqr":
-            cases.append(Case("lqr", None, None, None, track, None, plant=plant))
+            cases.append(Case("lqr", None, None, None, track, None, plant=plant, model=model))
             continue
         for laps in safe_set_laps if controller == "lmpc" else (1,):
             for tube in constraints:
@@ -155,7 +168,7 @@ def plan_cases(
                     for mode in modes:
                         cases.extend(
                             Case(controller, solver, mode, profile, track, tube, form,
-                                 laps, plant)
+                                 laps, plant, model)
                             for profile in profiles for form in forms
                         )
     return cases

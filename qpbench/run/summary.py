@@ -21,8 +21,8 @@ from qpbench.measure.acceptance import failure_kind, outside_tolerance
 from qpbench.measure.record import SOLVE_FIELDS, SolveRecord
 from qpbench.measure.stats import GEOMEAN_SHIFT_MS, summary
 from qpbench.measure.trace import TraceRecorder
-from qpbench.run.cases import CASE_COLUMNS, Case, RunOptions, case_settings
-from qpbench.world.drone import DT, INPUT_BOUND, POSITION
+from qpbench.run.cases import CASE_COLUMNS, Case, InputRange, RunOptions, case_settings
+from qpbench.world.drone import DT, INPUT_BOUND, POSITION, S, U
 from qpbench.world.sim import LapResult
 
 SOLVES_COLUMNS = (*CASE_COLUMNS, "lap", *SOLVE_FIELDS)
@@ -47,6 +47,7 @@ class CaseRun:
 def case_run(
     case: Case, laps: list[Lap], status: str, error: str | None,
     budget_ms: float | None = None, unfinished: Sequence[SolveRecord] = (),
+    input_bounds: InputRange | None = None,
 ) -> CaseRun:
     """The results entry, rows and traces of a case's laps (and of the lap in flight)."""
     rows: list[tuple] = []
@@ -60,7 +61,8 @@ def case_run(
     rows.extend((*case.columns, len(laps) + 1, *r) for r in unfinished)
     records.extend(unfinished)
     entry = {**asdict(case), "id": case.id, "status": status, "error": error,
-             "laps": [lap_entry(n, lap, recs) for n, (lap, recs) in enumerate(laps, start=1)],
+             "laps": [lap_entry(n, lap, recs, input_bounds)
+                      for n, (lap, recs) in enumerate(laps, start=1)],
              "unfinished_lap_solves": len(unfinished),
              "solves": solve_summary(records, budget_ms)}
     return CaseRun(entry, rows, traces)
@@ -75,12 +77,21 @@ def lap_traces(prefix: str, lap: LapResult) -> dict[str, np.ndarray]:
     return traces
 
 
-def lap_entry(number: int, lap: LapResult, records: Sequence[SolveRecord]) -> dict[str, Any]:
-    """A lap's results entry; its solve counts cover the steps before the finish line."""
+def lap_entry(number: int, lap: LapResult, records: Sequence[SolveRecord],
+              input_bounds: InputRange | None = None) -> dict[str, Any]:
+    """A lap's results entry; its solve counts cover the steps before the finish line.
+
+    Its inputs are judged against ``input_bounds`` (the paper's ``|u| <= (15, 5, 20)``
+    when None), each input's excess relative to its larger bound; its attitude and thrust
+    are what the vehicle flew (:func:`attitude_entry`).
+    """
     in_lap = [r for r in records if r.step < lap.steps]
     failed = [r for r in in_lap if not r.ok]
     u = lap.log.u[: lap.steps]
-    over = np.maximum(np.abs(u) - INPUT_BOUND, 0.0)
+    lo, hi = (-INPUT_BOUND, INPUT_BOUND) if input_bounds is None else map(np.asarray,
+                                                                         input_bounds)
+    over = np.maximum(np.maximum(u - hi, lo - u), 0.0)
+    scale = np.maximum(np.abs(lo), np.abs(hi))
     return {
         "lap": number,
         "completed": lap.completed,
@@ -92,7 +103,8 @@ def lap_entry(number: int, lap: LapResult, records: Sequence[SolveRecord]) -> di
         "time_outside_s": lap.time_outside_s,
         "steps_outside": lap.steps_outside,
         "max_input_violation": float(over.max(initial=0.0)),
-        "max_input_violation_rel": float((over / INPUT_BOUND).max(initial=0.0)),
+        "max_input_violation_rel": float((over / scale).max(initial=0.0)),
+        **attitude_entry(lap),
         "solves": len(in_lap),
         "solver_failures": len(failed),
         "solves_outside_tolerance": sum(1 for r in failed if outside_tolerance(r.reason)),
@@ -101,6 +113,19 @@ def lap_entry(number: int, lap: LapResult, records: Sequence[SolveRecord]) -> di
         "max_failure_streak": max((r.streak for r in in_lap), default=0),
         "reason": lap.reason,
     }
+
+
+def attitude_entry(lap: LapResult) -> dict[str, float]:
+    """The largest tilt (pitch or roll) and tilt rate, and the least and most thrust, flown.
+
+    Over the lap's states up to its finish and the inputs applied before it.
+    """
+    x, u = lap.log.x[: lap.steps + 1], lap.log.u[: lap.steps]
+    thrust = u[:, U.THRUST]
+    return {"max_tilt_rad": float(np.abs(x[:, [S.TH1, S.TH2]]).max(initial=0.0)),
+            "max_tilt_rate_rad_s": float(np.abs(x[:, [S.DTH1, S.DTH2]]).max(initial=0.0)),
+            "min_thrust": float(thrust.min(initial=np.inf)) if thrust.size else 0.0,
+            "max_thrust": float(thrust.max(initial=-np.inf)) if thrust.size else 0.0}
 
 
 def solve_summary(
@@ -185,7 +210,7 @@ class CaseOutcome:
 def collect(case: Case, outcome: CaseOutcome, options: RunOptions) -> CaseRun:
     """The results entry, solve rows and lap traces of a case's outcome."""
     run = case_run(case, outcome.laps, outcome.status, outcome.error, options.budget_ms,
-                   outcome.unfinished)
+                   outcome.unfinished, options.input_bounds)
     run.entry["settings"] = case_settings(case, options)
     run.entry["on_failure"] = options.on_failure if case.solver else None
     run.entry["guarded"] = outcome.guarded
