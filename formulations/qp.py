@@ -179,6 +179,10 @@ class SparseQP:
     layout: Layout
     A_changing: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     """Positions in ``A.data`` of the entries that per-step updates rewrite, ascending."""
+    P_changes: bool = False
+    """Whether per-step updates rewrite ``P.data`` (all of it, as
+    :attr:`QPUpdate.P_values`). The canonical sparse QP's ``P`` never changes; a form's may
+    (the condensed form of time-varying stages whose states carry cost)."""
 
     def __post_init__(self) -> None:
         n, m = self.layout.n, self.layout.m
@@ -210,18 +214,22 @@ class SparseQP:
         return float(0.5 * z @ (self.P_full() @ z) + self.q @ z)
 
     def apply(self, update: QPUpdate) -> None:
-        """Write a per-step update into this QP's vectors and ``A.data``."""
+        """Write a per-step update into this QP's vectors, ``A.data`` and, if given, ``P.data``."""
         self.q[:] = update.q
         self.l[:] = update.l
         self.u[:] = update.u
         self.A.data[self.A_changing] = update.A_values
+        if update.P_values is not None:
+            self.P.data[:] = update.P_values
 
 
 class QPUpdate(NamedTuple):
-    """The values one step changes: whole ``q``, ``l``, ``u`` and the changing ``A`` entries.
+    """The values one step changes: whole ``q``, ``l``, ``u``, the changing ``A`` entries.
 
+    And, for a QP whose ``P`` changes (:attr:`SparseQP.P_changes`), the whole ``P.data``.
     ``A_values[i]`` belongs at ``A.data[qp.A_changing[i]]`` (pattern order), which is what
-    OSQP's ``update(Ax=, Ax_idx=)`` takes.
+    OSQP's ``update(Ax=, Ax_idx=)`` takes. ``P_values`` is None where ``P`` is constant, as
+    the canonical sparse QP's always is (so traces of sparse updates keep none).
 
     A formulation's writes all return the same update: read-only views of its QP's
     ``q``, ``l`` and ``u`` and of a buffer of the changing entries, so that a step copies
@@ -234,10 +242,12 @@ class QPUpdate(NamedTuple):
     l: np.ndarray
     u: np.ndarray
     A_values: np.ndarray
+    P_values: np.ndarray | None = None
 
     def copy(self) -> QPUpdate:
         """An update of the same values that later writes leave alone."""
-        return QPUpdate(self.q.copy(), self.l.copy(), self.u.copy(), self.A_values.copy())
+        P = None if self.P_values is None else self.P_values.copy()
+        return QPUpdate(self.q.copy(), self.l.copy(), self.u.copy(), self.A_values.copy(), P)
 
 
 class WarmStart(NamedTuple):
