@@ -157,6 +157,34 @@ def condense_vectors(
     return offset
 
 
+class ExpandArrays(NamedTuple):
+    """The condensed form's maps and arrays, the leading arguments of :func:`expand_condensed`."""
+
+    w_vars: np.ndarray
+    x_vars: np.ndarray
+    L_indptr: np.ndarray
+    L_indices: np.ndarray
+    L_data: np.ndarray
+    Ew_indptr: np.ndarray
+    Ew_indices: np.ndarray
+    Ew_data: np.ndarray
+    s0: np.ndarray
+    q_x: np.ndarray
+    k_rows: np.ndarray
+    e_rows: np.ndarray
+    Ax_indptr: np.ndarray
+    Ax_indices: np.ndarray
+    Ax_data: np.ndarray
+    Px_indptr: np.ndarray
+    Px_indices: np.ndarray
+    Px_data: np.ndarray
+    U_indptr: np.ndarray
+    U_indices: np.ndarray
+    U_data: np.ndarray
+    r: np.ndarray
+    nu: np.ndarray
+
+
 @njit(cache=True)
 def expand_condensed(
     w_vars: np.ndarray, x_vars: np.ndarray, L_indptr: np.ndarray, L_indices: np.ndarray,

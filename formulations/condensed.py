@@ -10,8 +10,10 @@ The sparse QP's variables are the states :math:`x = (x_0, \dots, x_N)` and the r
 have :math:`E_x` block lower bidiagonal with identity blocks on its diagonal, so they fix
 the states: :math:`x = S w + s_0` with :math:`S = -E_x^{-1} E_w` (the prediction matrix
 :math:`\Gamma`, zero outside the inputs' columns) and :math:`s_0 = \Phi x(t) + c`. The model
-is affine and constant, so :math:`S`, :math:`\Phi` and :math:`c` are built once. Every
-other row :math:`l \le A_x x + A_w w \le u` becomes
+is affine and constant, so :math:`S`, :math:`\Phi` and :math:`c` are built once (where the
+stages vary, :mod:`formulations.condensed_varying` condenses everything anew per step;
+:func:`stages_vary` tells the two apart). Every other row
+:math:`l \le A_x x + A_w w \le u` becomes
 
 .. math::
 
@@ -45,6 +47,7 @@ import scipy.sparse as sp
 
 from formulations._condensing import (
     CondenseArrays,
+    ExpandArrays,
     condense_rows,
     condense_vectors,
     expand_condensed,
@@ -82,7 +85,8 @@ class CondensedForm:
         self._build_cost()
         self._build_rows()
         self.qp = self._build_qp(self._condensed_layout())
-        self._vector_arrays = self._bind_vectors()
+        self._bind()
+        self._expand_arrays = self._bind_expand()
         self._write(sparse.q, sparse.l, sparse.u, sparse.A.data[self._changing])
         self._update = QPUpdate(*(_read_only(a) for a in (self.qp.q, self.qp.l, self.qp.u,
                                                           self._A_values)))
@@ -92,8 +96,9 @@ class CondensedForm:
         """``S``, ``Phi`` and ``c`` from the eliminated rows; their values never change."""
         A = self.sparse.A.tocsr()
         E = A[self.e_rows]
-        if np.intersect1d(_entry_positions(self.sparse.A, self.e_rows), self._changing).size:
-            raise ValueError("CondensedForm: the initial and dynamics rows must be constant")
+        if stages_vary(self.sparse):
+            raise ValueError("CondensedForm: the initial and dynamics rows must be constant "
+                             "(VaryingCondensedForm condenses time-varying ones)")
         Ex = E[:, self.x_vars].toarray()
         Ew = E[:, self.w_vars].toarray()
         if not np.array_equal(np.diag(Ex), np.ones(Ex.shape[0])) or np.triu(Ex, 1).any():
@@ -140,7 +145,7 @@ class CondensedForm:
         w_col = np.searchsorted(self.w_vars, kept[1])
         m_c, n_w = self.k_rows.size, self.w_vars.size
         changing = np.isin(kept[2], self._changing)
-        self._recondensed = np.unique(kept[0][is_x & changing])  # rows whose A_x changes
+        self._recondensed = self._recondensed_rows(kept[0], is_x, changing)
         again = np.isin(kept[0], self._recondensed)
         x_entries = is_x
         self._Ax = sp.csr_matrix((A.data[kept[2][x_entries]], (kept[0][x_entries],
@@ -164,6 +169,15 @@ class CondensedForm:
             raise ValueError("CondensedForm: a tube row has an entry in an input's column")
         self._redo_entries = self._redo[5] * m_c + np.repeat(self._recondensed,
                                                              np.diff(self._redo[4]))
+
+    def _recondensed_rows(self, rows: np.ndarray, is_x: np.ndarray, changing: np.ndarray
+                          ) -> np.ndarray:
+        """The kept rows condensed again at every step: those whose state entries change.
+
+        ``rows``, ``is_x`` and ``changing`` describe the kept rows' entries: the row of
+        each among the kept ones, whether it is a state's, whether a step rewrites it.
+        """
+        return np.unique(rows[is_x & changing])
 
     def _condensed_layout(self) -> Layout:
         """The sparse layout without the states and the eliminated rows."""
@@ -206,6 +220,17 @@ class CondensedForm:
         q, l, u = np.zeros(n_w), np.zeros(m_c), np.zeros(m_c)
         return SparseQP(P, q, A, l, u, layout, A_changing)
 
+    def _bind(self) -> None:
+        """The constant arguments of the per-step kernels, once the QP is built."""
+        self._vector_arrays = self._bind_vectors()
+
+    def _bind_expand(self) -> ExpandArrays:
+        """The constant arguments of :func:`formulations._condensing.expand_condensed`."""
+        return ExpandArrays(
+            _int64(self.w_vars), _int64(self.x_vars), *self._L, *self._Ew, self._s0, self._q_x,
+            _int64(self.k_rows), self._e_rows, *self._Ax_arrays, self._Ax.data, *self._P_x,
+            *self._U, self._r, self._nu)
+
     def _bind_vectors(self) -> CondenseArrays:
         """The constant arguments of :func:`formulations._condensing.condense_vectors`."""
         qp = self.qp
@@ -237,14 +262,16 @@ class CondensedForm:
         """The sparse primal, and its multipliers with the eliminated rows' (module docs)."""
         z = np.empty(self.sparse.n)
         y_sparse = self._empty if y is None else np.empty(self.sparse.m)
-        a = self._vector_arrays
-        expand_condensed(a.w_vars, a.x_vars, *self._L, *self._Ew, self._s0, self._q_x,
-                         a.k_rows, self._e_rows, *self._Ax_arrays, self._Ax.data,
-                         *self._P_x, *self._U, self._r, self._nu,
-                         np.ascontiguousarray(x, dtype=float),
+        expand_condensed(*self._expand_arrays, np.ascontiguousarray(x, dtype=float),
                          self._empty if y is None else np.ascontiguousarray(y, dtype=float),
                          z, y_sparse)
         return z, None if y is None else y_sparse
+
+
+def stages_vary(sparse: SparseQP) -> bool:
+    """Whether a step rewrites entries of ``sparse``'s initial or dynamics rows."""
+    e_rows = np.concatenate([sparse.layout.row(n).index().ravel() for n in ELIMINATED_ROWS])
+    return bool(np.intersect1d(_entry_positions(sparse.A, e_rows), sparse.A_changing).size)
 
 
 def _int64(a: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ import inspect
 
 import pytest
 
+from formulations import _condensing as condensing_kernels
 from formulations import _kernels as formulation_kernels
 from qpbench.control import _kernels as control_kernels
 from qpbench.measure import _kernels as measure_kernels
@@ -23,6 +24,8 @@ BUNDLES = [
     (formulation_kernels.write_mpc, (formulation_kernels.MPCWriteArrays,)),
     (formulation_kernels.write_lmpc, (formulation_kernels.LMPCWriteArrays,)),
     (formulation_kernels.shift, (formulation_kernels.ShiftArrays,)),
+    (condensing_kernels.condense_vectors, (condensing_kernels.CondenseArrays,)),
+    (condensing_kernels.expand_condensed, (condensing_kernels.ExpandArrays,)),
     (world_kernels.window_nearest, (world_kernels.SearchTables,)),
     (world_kernels.nearest_waypoint, (world_kernels.SearchTables,)),
     (world_kernels.project_at, (world_kernels.ProjectionTables,)),
@@ -47,7 +50,8 @@ def test_a_bundle_names_its_kernels_leading_parameters(kernel, bundles):
 
 
 def test_every_bundle_of_the_kernel_modules_is_checked():
-    modules = (formulation_kernels, world_kernels, measure_kernels, control_kernels)
+    modules = (formulation_kernels, condensing_kernels, world_kernels, measure_kernels,
+               control_kernels)
     defined = {obj for module in modules for obj in vars(module).values()
                if isinstance(obj, type) and issubclass(obj, tuple)
                and obj.__module__ == module.__name__}
