@@ -64,7 +64,9 @@ class Capabilities:
     warm_primal: bool = False
     warm_dual: bool = False
     update: frozenset[str] = frozenset()
-    """Data a persistent workspace can take in place: any of q, l, u, A."""
+    """Data a persistent workspace can take in place: any of q, l, u, A, P. Hot mode needs
+    q, l, u and A, and on a sequence whose ``P`` changes (the condensed form of time-varying
+    stages, :attr:`~formulations.qp.SparseQP.P_changes`) P as well."""
     time_limit: bool = False
     duals: bool = True
     forms: frozenset[str] = frozenset({"sparse"})
@@ -152,6 +154,11 @@ class Backend(ABC):
         if self.mode not in self.capabilities.modes:
             raise Unsupported(f"{self.name} cannot run in mode '{self.mode}' "
                               f"(it supports {', '.join(self.capabilities.modes)})")
+        if self.mode == "hot" and self.qp.P_changes and "P" not in self.capabilities.update:
+            raise Unsupported(f"{self.name} cannot run in mode 'hot' on this sequence: its P "
+                              f"changes at every step (the condensed form of time-varying "
+                              f"stages) and {self.name}'s workspace takes no P in place; run "
+                              f"it cold or warm")
         check_profile(self.profile)
         merged = self.effective_settings(self.profile, self.settings)
         check_values(self.name, merged, self.settings_object())  # cheap; no solver setup
@@ -223,7 +230,11 @@ class Backend(ABC):
 
     @abstractmethod
     def _update(self, update: QPUpdate) -> None:
-        """Write an update into the persistent workspace."""
+        """Write an update into the persistent workspace.
+
+        Where ``self.qp.P_changes``, the update carries ``P_values`` (which ``self.qp.P.data``
+        holds too): a backend that declares P in :attr:`Capabilities.update` takes them.
+        """
 
     @abstractmethod
     def _warm_start(self, hint: WarmStart) -> None:

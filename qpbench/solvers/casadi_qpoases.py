@@ -10,7 +10,11 @@ factorisation with the new ``H``, ``A``, ``g`` and bounds. That is what ``hot`` 
 here (one function for the whole run); ``cold`` builds a new function, so ``init``, at
 every step. CasADi passes qpOASES no starting point (its ``x0`` and ``lam_x0`` inputs
 are not read), so there is no ``warm`` mode. After a failed solve the next step starts a
-new function: a failed homotopy leaves no active set worth starting from.
+new function: a failed homotopy leaves no active set worth starting from. ``H`` is an
+input of every call like the others (the backend writes the step's ``P`` into it), and
+``hotstart`` is ``SQProblem``'s, the variant of qpOASES whose homotopy takes a new ``H``
+and ``A``: so hot mode holds on a sequence whose ``P`` changes too (the condensed form of
+time-varying stages).
 
 LMPC's Hessian is singular (the paper's LMPC has Q = R = 0: only the slacks cost), and
 so is MPC's on the safe form. qpOASES's manual poses such a QP with its automatic
@@ -52,7 +56,7 @@ class QpoasesBackend(CasadiBackend):
     solver: ClassVar[str] = "qpoases"
     plugin: ClassVar[str] = "qpoases"
     capabilities: ClassVar[Capabilities] = Capabilities(
-        sparse=False, update=frozenset("qluA"), forms=frozenset({"condensed"}))
+        sparse=False, update=frozenset("qluAP"), forms=frozenset({"condensed"}))
     pinned: ClassVar[dict[str, Any]] = {
         "printLevel": "none", "enableEqualities": True, "enableRegularisation": True,
         "initialStatusBounds": "inactive"}

@@ -20,7 +20,9 @@ solved directly.
 
 Modes: ``cold`` sets up and solves from DAQP's empty working set; ``warm`` sets up and
 starts from the hint (its primal point and multipliers pick the starting working set);
-``hot`` keeps one workspace, ``update``\ s ``f``, ``A`` and the bounds in place, and starts
+``hot`` keeps one workspace, ``update``\ s ``f``, ``A`` and the bounds in place (and ``H``
+where it changes, as in the condensed form of time-varying stages: DAQP then factorises
+it afresh, as its update of ``A`` already redoes its factorisations), and starts
 from the working set of its previous solve (an active-set solver's hot start: an
 unchanged QP is re-solved in one iteration), not from the harness's hint. After a solve
 that ends without a finite answer (infeasible, a numerical failure, or NaN or infinite
@@ -60,7 +62,7 @@ class DAQPBackend(Backend):
     package: ClassVar[str] = "daqp"
     extra: ClassVar[str] = "all"
     capabilities: ClassVar[Capabilities] = Capabilities(
-        sparse=False, warm_primal=True, warm_dual=True, update=frozenset("qluA"),
+        sparse=False, warm_primal=True, warm_dual=True, update=frozenset("qluAP"),
         forms=frozenset({"condensed"}),
     )
     pinned: ClassVar[dict[str, Any]] = {"time_limit": 0.0, "eps_prox": -1e-6}
@@ -127,10 +129,13 @@ class DAQPBackend(Backend):
         g = n + p.general.size
         self._upper[g:] = self._lower[g:]  # the equalities' right-hand side, b = l
         self._f[:] = qp.q
+        if p.P_changes:
+            p.refresh_P(qp)
 
     def _update(self, update: QPUpdate) -> None:
         self._refresh()
-        self._model.update(f=self._f, A=self._A, bupper=self._upper, blower=self._lower)
+        H = self._parts.P.T if self.qp.P_changes else None  # symmetric: C order, no copy
+        self._model.update(H=H, f=self._f, A=self._A, bupper=self._upper, blower=self._lower)
 
     def _warm_start(self, hint: WarmStart) -> None:
         if self.mode == "warm":

@@ -138,7 +138,8 @@ class DenseParts:
 
     ``A_eq z = b``, ``h_l <= G z <= h_u`` (every row that is neither an equality nor a
     variable bound) and ``x_l <= z <= x_u`` (the ``bounds`` rows, one variable each).
-    ``P`` is the symmetric matrix (constant: no update changes ``P``).
+    ``P`` is the symmetric matrix; :meth:`refresh` rewrites it too where the QP's ``P``
+    changes (:attr:`~formulations.qp.SparseQP.P_changes`), else it is constant.
     """
 
     def __init__(self, qp: SparseQP) -> None:
@@ -154,6 +155,12 @@ class DenseParts:
         self.box_vars = np.argmax(np.abs(A[self.box]), axis=1) if self.box.size else self.box
         P = qp.P.toarray()
         self.P = np.asfortranarray(P + np.triu(P, 1).T)
+        self.P_changes = qp.P_changes
+        """Whether :meth:`refresh` rewrites ``P`` (from ``qp.P.data``, its upper triangle)."""
+        cols = np.repeat(np.arange(n), np.diff(qp.P.indptr))
+        self._P_flat = self.P.reshape(-1, order="F")  # a view: P is Fortran-ordered
+        self._P_at = (qp.P.indices + cols * n, cols + qp.P.indices * n)
+        """Where each entry of ``qp.P.data`` lands in ``P``'s memory, and its mirror."""
         self.A_eq = np.asfortranarray(A[self.eq])
         self.G = np.asfortranarray(A[self.general])
         self.changing_rows = np.unique(np.asarray(qp.A_changing) % max(m, 1))
@@ -176,7 +183,7 @@ class DenseParts:
         return qp.A.data.reshape(qp.n, qp.m).T
 
     def refresh(self, qp: SparseQP) -> None:
-        """The current values of ``qp``, in place (only the rows a step changes of ``A``)."""
+        """The current values of ``qp``, in place: ``A``'s changing rows, ``P`` if it changes."""
         A = self.dense_A(qp)
         local, rows = self._eq_changing
         self.A_eq[local] = A[rows]
@@ -187,6 +194,14 @@ class DenseParts:
         np.take(qp.u, self.general, out=self.h_u)
         self.x_l[self.box_vars] = qp.l[self.box]
         self.x_u[self.box_vars] = qp.u[self.box]
+        if self.P_changes:
+            self.refresh_P(qp)
+
+    def refresh_P(self, qp: SparseQP) -> None:
+        """``P`` from ``qp.P.data`` (its upper triangle), in place."""
+        upper, lower = self._P_at
+        self._P_flat[upper] = qp.P.data
+        self._P_flat[lower] = qp.P.data
 
     def duals(self, y_eq: np.ndarray, z_general: np.ndarray, z_box: np.ndarray,
               m: int) -> np.ndarray:

@@ -2,6 +2,10 @@
 
 On the sparse form it is PIQP's ``SparseSolver``; on the condensed form its
 ``DenseSolver`` (dense Cholesky of the small condensed KKT system), with the same modes.
+Both solvers' ``update`` take ``P`` in place (``update(P=...)``, the setup's pattern), so
+hot mode holds on a sequence whose ``P`` changes, as the condensed form of time-varying
+stages does: the step's ``P`` goes in with the rest, and an interior-point method
+factorises its KKT system afresh at every solve anyway.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ class PIQPBackend(Backend):
     package: ClassVar[str] = "piqp"
     extra: ClassVar[str] = ""
     capabilities: ClassVar[Capabilities] = Capabilities(
-        update=frozenset("qluA"), forms=frozenset({"sparse", "condensed"}))
+        update=frozenset("qluAP"), forms=frozenset({"sparse", "condensed"}))
     pinned: ClassVar[dict[str, Any]] = {"verbose": False, "compute_timings": True}
 
     @staticmethod
@@ -96,16 +100,17 @@ class PIQPBackend(Backend):
         self._solver = solver
 
     def _update(self, update: QPUpdate) -> None:
+        changes = self.qp.P_changes  # then the update holds P_values, and self.qp them
         if self.form == "condensed":
             p = self._parts
             p.refresh(self.qp)
-            self._solver.update(c=update.q, A=p.A_eq, b=p.b, G=p.G, h_l=p.h_l, h_u=p.h_u,
-                                x_l=p.x_l, x_u=p.x_u)
+            self._solver.update(P=p.P if changes else None, c=update.q, A=p.A_eq, b=p.b,
+                                G=p.G, h_l=p.h_l, h_u=p.h_u, x_l=p.x_l, x_u=p.x_u)
             return
         s = self._s
-        self._split.refresh(self.qp, s)
-        self._solver.update(c=s.q, A=s.A_eq, b=s.b, G=s.G, h_l=s.h_l, h_u=s.h_u,
-                            x_l=s.x_l, x_u=s.x_u)
+        self._split.refresh(self.qp, s)  # s.P is the QP's own P, current
+        self._solver.update(P=s.P if changes else None, c=s.q, A=s.A_eq, b=s.b, G=s.G,
+                            h_l=s.h_l, h_u=s.h_u, x_l=s.x_l, x_u=s.x_u)
 
     def _warm_start(self, hint: WarmStart) -> None:  # pragma: no cover - no warm start
         raise NotImplementedError

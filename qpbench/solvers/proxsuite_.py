@@ -21,7 +21,10 @@ start from the hint made ProxQP about 100 times slower than its previous result 
 replaces these choices in every mode.
 
 On the condensed form the same cycle runs on ``proxsuite.proxqp.dense.QP`` (dense ``H``,
-``A`` and ``C``), whose ``update`` takes the dense matrices in place.
+``A`` and ``C``), whose ``update`` takes the dense matrices in place. Both QPs' ``update``
+take ``H`` too, so on a sequence whose ``P`` changes (the condensed form of time-varying
+stages) hot mode hands each step's ``H`` over with the rest, with the preconditioner of
+the setup as for every other update.
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ class ProxsuiteBackend(Backend):
     package: ClassVar[str] = "proxsuite"
     extra: ClassVar[str] = ""
     capabilities: ClassVar[Capabilities] = Capabilities(
-        warm_primal=True, warm_dual=True, update=frozenset("qluA"),
+        warm_primal=True, warm_dual=True, update=frozenset("qluAP"),
         forms=frozenset({"sparse", "condensed"}),
     )
     pinned: ClassVar[dict[str, Any]] = {"verbose": False, "compute_timings": True}
@@ -79,10 +82,12 @@ class ProxsuiteBackend(Backend):
             self._in_rows = np.setdiff1d(np.arange(qp.m), self._eq_rows)
             self._A: RowStack | _DenseRows = RowStack(qp.A, [(self._eq_rows, 1.0)])
             self._C: RowStack | _DenseRows = RowStack(qp.A, [(self._in_rows, 1.0)])
+            self._P: Any = qp.P  # the sparse P itself, current
             if self.form == "condensed":
                 self._A, self._C = _DenseRows(qp, self._eq_rows), _DenseRows(qp, self._in_rows)
-        self._A.refresh(qp.A.data)
-        self._C.refresh(qp.A.data)
+                self._parts = DenseParts(qp)
+                self._P = self._parts.P
+        self._refresh()
         kind = proxqp.dense if self.form == "condensed" else proxqp.sparse
         solver = kind.QP(qp.n, self._eq_rows.size, self._in_rows.size)
         assign(solver.settings, self.solver_settings)  # initial_guess by its name
@@ -90,20 +95,26 @@ class ProxsuiteBackend(Backend):
         self._rescale = bool(solver.settings.update_preconditioner)
         """Whether ``update`` re-derives the preconditioner (ProxQP's update reads no setting)."""
         self._own_guess = "initial_guess" in self.settings
-        P = self._A.P if isinstance(self._A, _DenseRows) else qp.P
-        solver.init(P, qp.q, self._A.matrix, qp.l[self._eq_rows], self._C.matrix,
+        solver.init(self._P, qp.q, self._A.matrix, qp.l[self._eq_rows], self._C.matrix,
                     qp.l[self._in_rows], qp.u[self._in_rows])
         self._solver = solver
         self._start: tuple[np.ndarray, np.ndarray | None, np.ndarray | None] | None = None
         self._last_solved = False
         """Whether the last solve succeeded (hot mode then starts the next one from it)."""
 
-    def _update(self, update: QPUpdate) -> None:
+    def _refresh(self) -> None:
+        """The rows' matrices and, where it changes, ``H`` from the QP's current values."""
         qp = self.qp
         self._A.refresh(qp.A.data)
         self._C.refresh(qp.A.data)
-        self._solver.update(g=update.q, A=self._A.matrix, b=update.l[self._eq_rows],
-                            C=self._C.matrix, l=update.l[self._in_rows], u=update.u[self._in_rows],
+        if qp.P_changes and self.form == "condensed":
+            self._parts.refresh_P(qp)
+
+    def _update(self, update: QPUpdate) -> None:
+        self._refresh()
+        self._solver.update(H=self._P if self.qp.P_changes else None, g=update.q,
+                            A=self._A.matrix, b=update.l[self._eq_rows], C=self._C.matrix,
+                            l=update.l[self._in_rows], u=update.u[self._in_rows],
                             update_preconditioner=self._rescale)
         self._start = None
 
@@ -152,7 +163,6 @@ class _DenseRows:
 
     def __init__(self, qp: SparseQP, rows: np.ndarray) -> None:
         self.rows = rows
-        self.P = DenseParts(qp).P
         self.matrix = np.array(DenseParts.dense_A(qp)[rows])
         self._m, self._n = qp.m, qp.n
 

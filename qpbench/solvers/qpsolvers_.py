@@ -16,7 +16,10 @@ Solvers that take dense matrices (``qpsolvers.dense_solvers``) take the condense
 too, as dense arrays, its variable bounds as rows (its matrices are full, so no row is
 a lone identity entry). Those whose method needs ``P`` positive definite
 (:data:`NEEDS_POSITIVE_DEFINITE`) report a condensed QP with a singular ``P`` (LMPC's)
-as unsupported, with the reason, rather than fail at every step.
+as unsupported, with the reason, rather than fail at every step (judged on the first
+step's ``P``: where ``P`` changes, as in the condensed form of time-varying stages, what
+makes it singular is which variables carry no quadratic cost, the same at every step).
+Every step is converted afresh, ``P`` with the rest, so a changing ``P`` needs nothing more.
 """
 
 from __future__ import annotations
