@@ -13,6 +13,7 @@ import inspect
 import pytest
 
 from formulations import _condensing as condensing_kernels
+from formulations import _condensing_varying as varying_kernels
 from formulations import _kernels as formulation_kernels
 from qpbench.control import _kernels as control_kernels
 from qpbench.measure import _kernels as measure_kernels
@@ -26,6 +27,10 @@ BUNDLES = [
     (formulation_kernels.shift, (formulation_kernels.ShiftArrays,)),
     (condensing_kernels.condense_vectors, (condensing_kernels.CondenseArrays,)),
     (condensing_kernels.expand_condensed, (condensing_kernels.ExpandArrays,)),
+    (varying_kernels.predict, (varying_kernels.PredictionArrays,)),
+    (varying_kernels.condense_stages, (varying_kernels.PredictionArrays,
+                                       varying_kernels.StageVectorArrays,
+                                       varying_kernels.StageCostArrays)),
     (world_kernels.window_nearest, (world_kernels.SearchTables,)),
     (world_kernels.nearest_waypoint, (world_kernels.SearchTables,)),
     (world_kernels.project_at, (world_kernels.ProjectionTables,)),
@@ -50,8 +55,8 @@ def test_a_bundle_names_its_kernels_leading_parameters(kernel, bundles):
 
 
 def test_every_bundle_of_the_kernel_modules_is_checked():
-    modules = (formulation_kernels, condensing_kernels, world_kernels, measure_kernels,
-               control_kernels)
+    modules = (formulation_kernels, condensing_kernels, varying_kernels, world_kernels,
+               measure_kernels, control_kernels)
     defined = {obj for module in modules for obj in vars(module).values()
                if isinstance(obj, type) and issubclass(obj, tuple)
                and obj.__module__ == module.__name__}

@@ -23,7 +23,7 @@ from typing import Protocol
 
 import numpy as np
 
-from formulations.condensed import CondensedForm
+from formulations.condensed_varying import condensed_form
 from formulations.forms import FORMS, Form, SparseForm
 from formulations.qp import QPUpdate, SparseQP, WarmStart
 from formulations.stagewise import StagewiseForm
@@ -31,9 +31,13 @@ from qpbench.errors import ConfigError, Unsupported
 from qpbench.solvers.base import SolveResult
 
 FORM_BUILDERS: dict[str, Callable[[SparseQP], Form]] = {
-    "sparse": SparseForm, "condensed": CondensedForm, "stagewise": StagewiseForm,
+    "sparse": SparseForm, "condensed": condensed_form, "stagewise": StagewiseForm,
 }
-"""How each form is built from the canonical sparse QP (a form not here is not built yet)."""
+"""How each form is built from the canonical sparse QP (a form not here is not built yet).
+
+The condensed form of time-varying stages is condensed anew at every step
+(:class:`~formulations.condensed_varying.VaryingCondensedForm`), that of constant ones
+once (:class:`~formulations.condensed.CondensedForm`)."""
 
 
 def build_form(name: str, qp: SparseQP) -> Form:
