@@ -8,10 +8,13 @@ import numpy as np
 import pytest
 from conftest import abort_quietly
 from proctree import alive, descendants, kill_tree, linux_only, socket_held, wait_for
+from test_condensed_varying import small_steps
+from test_stage_dynamics import FULL, build
 
 from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
 from qpbench.solvers import Status, backend_class, guard, make_backend
+from qpbench.solvers.forms import build_form, with_form
 from qpbench.solvers.guard import GuardedBackend
 from qpbench.world.track_file import load_track
 
@@ -68,6 +71,24 @@ def test_guarded_solves_are_the_solves_in_process(world, mode):
     assert all(r["overhead_ns"] > 0 for r in rows)
     if mode == "hot":  # one workspace in one child: a setup once, updates after
         assert rows[0]["setup_ns"] > 0 and all(r["setup_ns"] == 0 for r in rows[1:])
+
+
+def test_a_changing_P_reaches_the_child():
+    """Hot PIQP on the condensed form of time-varying MPC stages: guarded, the same answers.
+
+    The form's update carries its P at every step; a child that missed it would solve the
+    first step's P again.
+    """
+    answers = []
+    for guarded in (False, True):
+        f = build("mpc", "quadratic", "quadratic", False, FULL)
+        form = build_form("condensed", f.qp)
+        assert form.qp.P_changes
+        native = make_backend("piqp", form.qp, mode="hot", form="condensed")
+        backend = with_form(GuardedBackend(native, LIMIT_S) if guarded else native, form)
+        answers.append([backend.solve(update, None).x for update in small_steps(f, 11)])
+        backend.close()
+    np.testing.assert_array_equal(answers[1], answers[0])
 
 
 @pytest.mark.parametrize(("fault", "status", "message"), [

@@ -8,7 +8,9 @@ import zipfile
 import numpy as np
 import pytest
 import qpsolvers
+from test_condensed_varying import drone, lap_steps
 
+from formulations.condensed_varying import VaryingCondensedForm
 from qpbench.cli.main import main
 from qpbench.control.receding import RecedingController
 from qpbench.control.scenario import ConstraintForm, World
@@ -17,7 +19,8 @@ from qpbench.measure.replay import Reference, reference, replay
 from qpbench.measure.replay_summary import ReplayRow, performance_profile
 from qpbench.measure.residuals import ResidualChecker
 from qpbench.measure.trace import TraceRecorder, export_qp, load_qp, load_trace
-from qpbench.solvers import make_backend
+from qpbench.solvers import available, make_backend
+from qpbench.solvers.forms import build_form, replay_form
 from qpbench.world.track_file import load_track
 
 STEPS = 25
@@ -172,6 +175,33 @@ def test_replay_judges_other_solvers_against_the_reference(recorded):
     bogus = Reference(ref.solver, ref.objective + 1.0, ref.u0)
     _, worse = replay(trace, bogus, "piqp", "cold", "default", repeats=1)
     assert worse["objective_error"]["median"] > 1e-7
+
+
+def test_a_form_update_is_not_recorded(world):
+    """A trace keeps the sparse problem's steps; a form's, which may change P, is refused."""
+    f, params = drone(world, "mpc", "paper")
+    update = next(lap_steps(world, f, params, count=1))
+    own = build_form("condensed", f.qp).update(update)
+    assert update.P_values is None and own.P_values is not None
+    recorder = TraceRecorder(f.qp)
+    recorder.record(update, None)
+    with pytest.raises(TraceError, match="this update changes P"):
+        recorder.record(own, None)
+
+
+@pytest.mark.skipif("daqp" not in available(), reason="daqp is not installed")
+def test_a_trace_of_time_varying_stages_replays_on_the_condensed_form(world, tmp_path):
+    """DAQP replays on the condensed form, built from the trace: condensed anew per step."""
+    f, params = drone(world, "mpc", "paper")
+    recorder = TraceRecorder(f.qp)
+    for update in lap_steps(world, f, params, count=4):
+        recorder.record(update, None)
+    path = tmp_path / "ltv.npz"
+    recorder.save(path, {"id": "mpc/daqp/hot/default/paper"})
+    trace = load_trace(path)
+    assert isinstance(replay_form(frozenset({"condensed"}), trace.qp()), VaryingCondensedForm)
+    _, summary = replay(trace, reference(trace), "daqp", "hot", "default", repeats=1)
+    assert summary["success_rate"] == 1.0 and summary["objective_error"]["max"] < 1e-6
 
 
 def test_performance_profile():

@@ -54,7 +54,14 @@ class TraceRecorder:
         self._first = (qp.P.copy(), qp.A.copy())
 
     def record(self, update: QPUpdate, hint: WarmStart | None) -> None:
-        """Keep copies of one step's update and hint."""
+        """Keep copies of one step's update and hint.
+
+        A trace keeps the sparse problem's updates, whose ``P`` never changes (its one ``P``
+        is the first step's): an update carrying ``P_values`` (a form's) is refused.
+        """
+        if update.P_values is not None:
+            raise TraceError("a trace records the sparse QP's updates, whose P is constant; "
+                             "this update changes P (a form's, not the sparse problem's)")
         self.updates.append(update.copy())
         self.hints.append(None if hint is None else WarmStart(
             hint.x.copy(), None if hint.y is None else hint.y.copy()))
