@@ -186,10 +186,10 @@ class StageCostArrays(NamedTuple):
     r"""The condensed ``P``'s maps and buffers, ending :func:`condense_stages`'s leading ones.
 
     ``changes`` is False where the states carry no cost (LMPC's): then ``P`` stays
-    :math:`P_{ww}` and nothing here is computed. ``Pww`` is dense; ``T`` is the range matrix
-    :math:`P_{xx} S`; ``Z`` (``s_cols`` square) and ``Y`` (``s_cols`` by the other
-    variables) are buffers, and ``T_cols``, ``T_values`` (``s_cols`` long) one row of ``T``'s
-    nonzeros; ``s_index`` is each other variable's place among ``s_cols`` (-1: none).
+    :math:`P_{ww}` and nothing here is computed. ``Pww`` is dense; ``U_indptr`` and
+    ``U_indices`` are the pattern of ``U`` (:class:`PredictionArrays`); ``V`` (states by
+    ``s_cols``), ``Z`` (``s_cols`` square) and ``Y`` (``s_cols`` by the other variables) are
+    buffers; ``s_index`` is each other variable's place among ``s_cols`` (-1: none).
     ``P_dense`` is the symmetric result, ``P_data`` its upper triangle, column by column
     (the full pattern's ``P.data``).
     """
@@ -197,11 +197,9 @@ class StageCostArrays(NamedTuple):
     changes: bool
     Pww: np.ndarray
     s_index: np.ndarray
-    T_indptr: np.ndarray
-    T_lo: np.ndarray
-    T_data: np.ndarray
-    T_cols: np.ndarray
-    T_values: np.ndarray
+    U_indptr: np.ndarray
+    U_indices: np.ndarray
+    V: np.ndarray
     Z: np.ndarray
     Y: np.ndarray
     P_dense: np.ndarray
@@ -209,42 +207,42 @@ class StageCostArrays(NamedTuple):
 
 
 @njit(cache=True)
-def _nonzeros(indptr: np.ndarray, lo: np.ndarray, data: np.ndarray, i: int, cols: np.ndarray,
-              values: np.ndarray) -> int:  # pragma: no cover - compiled
-    """Row ``i`` of a range matrix's nonzeros into ``cols`` and ``values``; how many."""
-    n = 0
-    for f in range(indptr[i], indptr[i + 1]):
-        if data[f] != 0.0:
-            cols[n], values[n] = lo[i] + f - indptr[i], data[f]
-            n += 1
-    return n
+def _state_cost(
+    S_indptr: np.ndarray, S_lo: np.ndarray, S_data: np.ndarray, Pxx_indptr: np.ndarray,
+    Pxx_indices: np.ndarray, Pxx_data: np.ndarray, U_indptr: np.ndarray,
+    U_indices: np.ndarray, U_data: np.ndarray, Ew_indptr: np.ndarray, Ew_data: np.ndarray,
+    Ew_s: np.ndarray, V: np.ndarray, Z: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    r""":math:`Z = S^\top P_{xx} S = -E_w^\top V` with :math:`E_x^\top V = P_{xx} S`.
+
+    ``V`` by back substitution, row by row from the last: row ``i`` of :math:`P_{xx} S`,
+    less ``U``'s entries times the rows after it. For the stages' dynamics that is the
+    backward recursion :math:`V_k = Q_k S_k + A_k^\top V_{k+1}`, and :math:`E_w` holds only
+    the stages' :math:`B_k`: :math:`Z` costs the rows' nonzeros times the inputs, not the
+    square of ``S``'s rows.
+    """
+    V[:] = 0.0
+    for i in range(S_lo.size - 1, -1, -1):
+        for e in range(Pxx_indptr[i], Pxx_indptr[i + 1]):
+            j, weight = Pxx_indices[e], Pxx_data[e]
+            start, lo = S_indptr[j], S_lo[j]
+            for f in range(S_indptr[j + 1] - start):
+                V[i, lo + f] += weight * S_data[start + f]
+        for e in range(U_indptr[i], U_indptr[i + 1]):
+            if U_data[e] != 0.0:
+                _axpy(-U_data[e], V[U_indices[e]], V[i])
+    Z[:] = 0.0
+    for i in range(S_lo.size):
+        for e in range(Ew_indptr[i], Ew_indptr[i + 1]):
+            if Ew_data[e] != 0.0:
+                _axpy(-Ew_data[e], V[i], Z[Ew_s[e]])
 
 
 @njit(cache=True)
-def _range_products(
-    S_indptr: np.ndarray, S_lo: np.ndarray, S_data: np.ndarray, Pxx_indptr: np.ndarray,
-    Pxx_indices: np.ndarray, Pxx_data: np.ndarray, T_indptr: np.ndarray, T_lo: np.ndarray,
-    T_data: np.ndarray, T_cols: np.ndarray, T_values: np.ndarray, Z: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    r""":math:`T = P_{xx} S` and the upper triangle of :math:`Z = S^\top T`, row by row.
-
-    :math:`Z = \sum_i S_i^\top T_i` over the rows' nonzeros only: the drone's dynamics
-    leave about half of each range of ``S`` at zero (its axes apart), and a product of two
-    rows costs the product of their nonzeros.
-    """
-    T_data[:] = 0.0
-    Z[:] = 0.0
-    for i in range(S_lo.size):
-        for e in range(Pxx_indptr[i], Pxx_indptr[i + 1]):
-            _add_row_of(S_indptr, S_lo, S_data, Pxx_indices[e], T_indptr, T_lo, T_data, i,
-                        Pxx_data[e])
-        n = _nonzeros(T_indptr, T_lo, T_data, i, T_cols, T_values)
-        for f in range(S_indptr[i], S_indptr[i + 1]):
-            s, a = S_data[f], S_lo[i] + f - S_indptr[i]
-            if s != 0.0:
-                for g in range(n):
-                    if T_cols[g] >= a:
-                        Z[a, T_cols[g]] += s * T_values[g]
+def _axpy(a: float, x: np.ndarray, y: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``y += a x``."""
+    for k in range(y.size):
+        y[k] += a * x[k]
 
 
 @njit(cache=True)
@@ -295,9 +293,9 @@ def condense_stages(
     Pxx_data: np.ndarray, Pxw_indptr: np.ndarray, Pxw_indices: np.ndarray,
     Pxw_data: np.ndarray, A_now: np.ndarray, g: np.ndarray, q_x: np.ndarray, q_c: np.ndarray,
     l_c: np.ndarray, u_c: np.ndarray, changes: bool, Pww: np.ndarray, s_index: np.ndarray,
-    T_indptr: np.ndarray, T_lo: np.ndarray, T_data: np.ndarray, T_cols: np.ndarray,
-    T_values: np.ndarray, Z: np.ndarray, Y: np.ndarray, P_dense: np.ndarray,
-    P_data: np.ndarray, q: np.ndarray, l: np.ndarray, u: np.ndarray, A_values: np.ndarray,
+    U_indptr: np.ndarray, U_indices: np.ndarray, V: np.ndarray, Z: np.ndarray, Y: np.ndarray,
+    P_dense: np.ndarray, P_data: np.ndarray, q: np.ndarray, l: np.ndarray, u: np.ndarray,
+    A_values: np.ndarray,
 ) -> float:  # pragma: no cover - compiled
     r"""One step condensed from the sparse values, but the kept rows' matrix; returns the constant.
 
@@ -315,8 +313,8 @@ def condense_stages(
         Ax_indices, Ax_data, Pxx_indptr, Pxx_indices, Pxx_data, Pxw_indptr, Pxw_indices,
         Pxw_data, g, q_x, q_c, l_c, u_c, q, l, u)
     if changes:
-        _range_products(S_indptr, S_lo, S_data, Pxx_indptr, Pxx_indices, Pxx_data, T_indptr,
-                        T_lo, T_data, T_cols, T_values, Z)
+        _state_cost(S_indptr, S_lo, S_data, Pxx_indptr, Pxx_indices, Pxx_data, U_indptr,
+                    U_indices, U_data, Ew_indptr, Ew_data, Ew_s, V, Z)
         _cross_products(S_indptr, S_lo, S_data, Pxw_indptr, Pxw_indices, Pxw_data, Y)
         _assemble_P(s_cols, Pww, s_index, Z, Y, P_dense, P_data)
     return offset

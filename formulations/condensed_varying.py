@@ -12,7 +12,11 @@ condenses them from each step's sparse values (:mod:`formulations._condensing_va
 stage-by-stage form is :math:`S_{k+1} = A_k S_k + [\dots B_k \dots]`, on the pattern of
 :math:`S` that the rows' structural entries give (every row a range of the inputs);
 the kept rows by :func:`formulations._condensing.condense_rows`, as the constant form
-condenses its tube rows. The expansion is the constant form's, on the step's rows.
+condenses its tube rows; :math:`S^\top P_{xx} S` as :math:`-E_w^\top V` with
+:math:`E_x^\top V = P_{xx} S` by back substitution (for the stages,
+:math:`V_k = Q_k S_k + A_k^\top V_{k+1}`), which costs the rows' nonzeros times the
+inputs rather than the square of ``S``'s rows. The expansion is the constant form's, on
+the step's rows.
 
 Whether ``P`` changes is read from the patterns, not the values: it does where ``P`` has
 a structural entry in a state's row (MPC's Q and terminal P). Then the form's QP says so
@@ -136,13 +140,9 @@ class VaryingCondensedForm(CondensedForm):
             _int64(self.s_cols), self._S_u[1], *self._Ax_arrays, _int64(self._Ax_pos),
             self._Ax.data, *self._Pxx, *self._Pxw, self._A_now, np.zeros(nX), self._q_x,
             qp.q, qp.l, qp.u)
-        T_lo, T_size = _product_ranges(self._Pxx[0], self._Pxx[1], self._prediction.S_lo,
-                                       np.diff(self._S_u[0]))
         self._cost = StageCostArrays(
-            self._P_changes, self._Pww, _places(self.s_cols, nW),
-            _int64(np.concatenate([[0], np.cumsum(T_size)])), T_lo, np.zeros(int(T_size.sum())),
-            np.zeros(ns, dtype=np.int64), np.zeros(ns), np.zeros((ns, ns)), np.zeros((ns, nW)),
-            self.P_dense, qp.P.data)
+            self._P_changes, self._Pww, _places(self.s_cols, nW), *self._U[:2],
+            np.zeros((nX, ns)), np.zeros((ns, ns)), np.zeros((ns, nW)), self.P_dense, qp.P.data)
 
     # --- per step ----------------------------------------------------------------
     def _write(self, q: np.ndarray, l: np.ndarray, u: np.ndarray, A_values: np.ndarray) -> None:
@@ -185,19 +185,6 @@ def _prediction_ranges(L: tuple[np.ndarray, ...], Ew_indptr: np.ndarray, Ew_s: n
         if starts.size:
             lo[i], hi[i] = starts.min(), stops.max()
     return lo, hi - lo
-
-
-def _product_ranges(indptr: np.ndarray, indices: np.ndarray, lo: np.ndarray, size: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray]:
-    """The row ranges of ``M @ S`` for a CSR pattern ``M`` and a range matrix ``S``."""
-    n = indptr.size - 1
-    out_lo, out_hi = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
-    for i in range(n):
-        rows = indices[indptr[i]:indptr[i + 1]]
-        rows = rows[size[rows] > 0]
-        if rows.size:
-            out_lo[i], out_hi[i] = lo[rows].min(), (lo[rows] + size[rows]).max()
-    return out_lo, out_hi - out_lo
 
 
 def _symmetric_entries(P_upper: sp.csc_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
