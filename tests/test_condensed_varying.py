@@ -28,6 +28,7 @@ from qpbench.world.track_file import load_track
 
 STEPS = 4
 """Consecutive steps, each with its own stages."""
+needs_piqp = pytest.mark.skipif("piqp" not in available(), reason="piqp is not installed")
 
 
 def stages(rng):
@@ -106,6 +107,7 @@ def test_each_step_is_condensed_as_from_scratch(name, kind, terminal, relative):
         same_as_scratch(c, f, update)
 
 
+@needs_piqp
 @CASES
 def test_the_expanded_optimum_is_the_sparse_one(name, kind, terminal, relative):
     """PIQP's dense solver on the condensed QP, expanded; Clarabel on the sparse one.
@@ -226,6 +228,7 @@ def paper():
 DRONE_CASES = [(c, t) for c in ("mpc", "lmpc") for t in ("paper", "safe")]
 
 
+@needs_piqp
 @pytest.mark.parametrize(("controller", "tube"), DRONE_CASES)
 def test_the_drone_is_condensed_anew_and_solved_alike(paper, controller, tube):
     """Per step: the form's values are a fresh build's; PIQP dense = PIQP sparse (1e-8)."""
@@ -296,6 +299,7 @@ def test_each_condensed_backend_follows_the_changing_stages(short, name, mode, t
         assert failure_reason(got, have, 1e-6, f.qp.layout) == ""
 
 
+@needs_piqp
 def test_a_backend_that_takes_no_P_is_refused_hot_where_P_changes():
     """Hot needs P in place on such a sequence; cold and warm set up afresh with it."""
     piqp = backend_class("piqp")
