@@ -128,3 +128,38 @@ def test_bad_model_options_are_one_line(capsys, tmp_path):
     one_error(capsys, ["--model", "ltv", *out], "ltv model", "--plant nonlinear")
     one_error(capsys, ["--model", "rigid", "--plant", "nonlinear", *out],
               "unknown model 'rigid'", "affine, ltv")
+
+
+def _solve_steps(world, form_name, solver, steps=4):
+    """Objectives of a few consecutive ltv MPC steps, each on freshly linearised stages."""
+    import importlib.util
+
+    from qpbench.solvers import make_backend
+    from qpbench.solvers.forms import build_form, with_form
+
+    if importlib.util.find_spec({"hpipm": "casadi", "daqp": "daqp"}.get(solver, solver)) is None:
+        pytest.skip(f"{solver} is not installed")
+    tube = ConstraintForm.named("safe")
+    mpc = world.mpc(tube)
+    params = world.mpc_parameters(mpc, tube)
+    form = build_form(form_name, mpc.qp)
+    backend = with_form(make_backend(solver, form.qp, mode="hot", profile="high",
+                                     form=form.name), form)
+    x, plan, objectives = np.zeros(10), None, []
+    for _ in range(steps):
+        update, _ = params.write(x, plan)
+        result = backend.solve(update, None)
+        assert result.x is not None, result.message
+        plan = result.x
+        objectives.append(mpc.qp.objective(plan))
+        x = PLANT.step(x, mpc.inputs(plan)[0])
+    return np.array(objectives)
+
+
+@pytest.mark.parametrize("form_name, solver", [("condensed", "piqp"), ("condensed", "daqp"),
+                                               ("stagewise", "hpipm")])
+def test_every_form_poses_the_same_time_varying_qps(loop_world, form_name, solver):
+    """Consecutive steps on stages linearised along the plan: each form's optimum is the
+    sparse one's (the stages change every step, so a form that kept stale ones would differ)."""
+    reference = _solve_steps(loop_world, "sparse", "piqp")
+    assert np.allclose(_solve_steps(loop_world, form_name, solver), reference, rtol=1e-6)
