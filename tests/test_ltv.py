@@ -163,3 +163,22 @@ def test_every_form_poses_the_same_time_varying_qps(loop_world, form_name, solve
     sparse one's (the stages change every step, so a form that kept stale ones would differ)."""
     reference = _solve_steps(loop_world, "sparse", "piqp")
     assert np.allclose(_solve_steps(loop_world, form_name, solver), reference, rtol=1e-6)
+
+
+def test_the_report_sets_what_each_case_flew_beside_the_vehicles_bounds():
+    from qpbench.report.vehicle import vehicle_section
+
+    meta = {"world": {"model": "ltv"},
+            "plant": {"name": "nonlinear", "params": {"max_tilt": 0.5, "max_tilt_rate": 5.0,
+                                                       "max_thrust": 20.0}}}
+    lap = {"max_tilt_rad": 0.5004, "max_tilt_rate_rad_s": 4.0, "min_thrust": -0.01,
+           "max_thrust": 20.0}
+    over = {**lap, "max_tilt_rad": 0.51}
+    cases = [{"id": "held", "laps": [lap, lap]}, {"id": "over", "laps": [lap, over]},
+             {"id": "old", "laps": [{"lap_time_s": 1.0}]}]
+    text = "\n".join(vehicle_section(cases, meta))
+    assert "| held | 0.5004 | 4.000 | -0.0100 | 20.000 | yes |" in text
+    assert "| over | 0.5100 |" in text and text.count("| no |") == 1
+    assert "| old | - | - | - | - | - |" in text
+    assert vehicle_section(cases, {"world": {"model": "affine"}, "plant": meta["plant"]}) == []
+    assert vehicle_section(cases, {}) == []

@@ -31,6 +31,7 @@ from qpbench.report.openloop import REPLAY_STEMS, openloop_section
 from qpbench.report.realtime import realtime_section
 from qpbench.report.safe_set_growth import growth_figures, growth_section
 from qpbench.report.sweep_section import sweep_section
+from qpbench.report.vehicle import vehicle_section
 from qpbench.report.yardstick import read_yardstick, yardstick_section
 from qpbench.results.files import atomic_write, load_results
 from qpbench.results.laps import finished_times, lap_time, last_lap_time
@@ -67,7 +68,8 @@ def write_report(out: Path) -> Path:
                      optimal["lap_time_s"] if optimal else None)
     drawn.update(growth_figures(cases, meta, fig_dir))
     lines = _header(meta) + _summary_table(cases, accuracy) + _settings_section(cases)
-    lines += yardstick_section(optimal, cases) + growth_section(cases, meta)
+    lines += yardstick_section(optimal, cases) + vehicle_section(cases, meta)
+    lines += growth_section(cases, meta)
     lines += structure_gain_section(cases) + recommend(cases, accuracy, meta, calls, replays)
     lines += _figure_section(drawn, out) + sweep_section(meta, cases, fig_dir, out)
     lines += realtime_section(cases, calls) + openloop_section(replays)
