@@ -23,7 +23,7 @@ from qpbench.world.track_file import load_track
 
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("casadi") is None,
                                 reason="casadi is not installed: pip install '.[casadi]'")
-BACKENDS = ("hpipm", "qpoases")
+BACKENDS = ("hpipm-casadi", "qpoases")
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +80,7 @@ def test_hpipm_multipliers_are_the_sparse_problems(short, mode):
     for step in qps[:2]:
         update = to_update(f.qp, *step)
         f.qp.apply(update)
-        result = make_backend("hpipm", form.qp, mode=mode, profile="high",
+        result = make_backend("hpipm-casadi", form.qp, mode=mode, profile="high",
                               form="stagewise").solve(form.update(update), None)
         x, y = form.expand(result.x, result.y)
         exact = make_backend("piqp", f.qp, profile="high").solve(update, None)
@@ -132,7 +132,7 @@ def solved_on(backend_name, form, f, qps):
         yield backend, replace(result, x=x, y=y)
 
 
-CASES = [("hpipm", "stagewise", "world"), ("qpoases", "condensed", "short")]
+CASES = [("hpipm-casadi", "stagewise", "world"), ("qpoases", "condensed", "short")]
 
 
 @pytest.mark.parametrize(("name", "form_name", "horizon"), CASES)
@@ -156,8 +156,9 @@ def test_hpipm_needs_finite_stand_ins_for_infinite_bounds(world):
     f, qps = lmpc_steps(world, "safe", steps=[700])
     form = StagewiseForm(f.qp)
     update = form.update(to_update(f.qp, *qps[0]))
-    pinned = make_backend("hpipm", form.qp, mode="cold", form="stagewise").solve(update, None)
-    casadi_default = make_backend("hpipm", form.qp, mode="cold", settings={"inf": 1e8},
+    pinned = make_backend("hpipm-casadi", form.qp, mode="cold",
+                          form="stagewise").solve(update, None)
+    casadi_default = make_backend("hpipm-casadi", form.qp, mode="cold", settings={"inf": 1e8},
                                   form="stagewise")
     trapped = casadi_default.solve(update, None)
     assert pinned.status is Status.SOLVED and pinned.iterations < 50
@@ -166,18 +167,18 @@ def test_hpipm_needs_finite_stand_ins_for_infinite_bounds(world):
 
 def test_plugin_options_are_checked(world):
     """Unknown names, and values CasADi refuses when it builds the plugin."""
-    for name, bad in (("hpipm", {"mode": "fastest"}), ("qpoases", {"printLevel": "loud"})):
+    for name, bad in (("hpipm-casadi", {"mode": "fastest"}), ("qpoases", {"printLevel": "loud"})):
         with pytest.raises(ConfigError, match=next(iter(bad))):
             backend_class(name).check_settings(bad)
         with pytest.raises(ConfigError, match="bogus"):
             backend_class(name).check_settings({"bogus": 1})
-    backend_class("hpipm").check_settings({"iter_max": 30, "mode": "speed"})
+    backend_class("hpipm-casadi").check_settings({"iter_max": 30, "mode": "speed"})
 
 
 def test_profiles_set_hpipm_residual_limits(world):
     qp, _, _ = known_duals_qp()
     stagewise = StagewiseForm(world.mpc(ConstraintForm.named("paper")).qp).qp
-    high = make_backend("hpipm", stagewise, profile="high", form="stagewise").solver_settings
+    high = make_backend("hpipm-casadi", stagewise, profile="high", form="stagewise").solver_settings
     assert {high[k] for k in ("res_g_max", "res_b_max", "res_d_max", "res_m_max")} == {1e-9}
     qpoases = make_backend("qpoases", qp, profile="high", form="condensed")
     assert qpoases.solver_settings == {
@@ -196,9 +197,9 @@ def test_the_sparse_form_is_not_taken(name):
 def test_hpipm_takes_the_stagewise_form_only():
     """The condensed QP would reach HPIPM's OCP solver as one dense stage (its docstring)."""
     qp, _, _ = known_duals_qp()
-    assert backend_class("hpipm").capabilities.forms == frozenset({"stagewise"})
+    assert backend_class("hpipm-casadi").capabilities.forms == frozenset({"stagewise"})
     with pytest.raises(Unsupported, match="does not take the condensed form"):
-        make_backend("hpipm", qp, form="condensed")
+        make_backend("hpipm-casadi", qp, form="condensed")
 
 
 def accepted(name, form, f, qps, mode="hot", settings=None):
@@ -241,13 +242,13 @@ def test_qpoases_as_it_ships_fails_on_lmpc(world):
 
 def test_hpipm_runs_its_robust_mode(world):
     """Pinned ``robust``: the speed modes stop at their 15 iterations on LMPC steps."""
-    assert backend_class("hpipm").pinned["mode"] == "robust"
+    assert backend_class("hpipm-casadi").pinned["mode"] == "robust"
     f, qps = lmpc_steps(world, "safe", steps=(700, 1500))
     form = StagewiseForm(f.qp)
-    for result, why in accepted("hpipm", form, f, qps):
+    for result, why in accepted("hpipm-casadi", form, f, qps):
         assert result.status is Status.SOLVED and why == "" and result.iterations <= 35
     for mode in ("speed", "speed_abs"):
-        for result, _ in accepted("hpipm", form, f, qps, settings={"mode": mode}):
+        for result, _ in accepted("hpipm-casadi", form, f, qps, settings={"mode": mode}):
             assert result.status is Status.MAX_ITER and result.iterations == 15
 
 
@@ -256,7 +257,7 @@ def test_hpipm_iterations_on_mpc_steps(world, constraints):
     """The Riccati IPM on the declared stages: MPC's sampled steps in at most 15 iterations."""
     f, qps = mpc_steps(world, constraints)
     form = StagewiseForm(f.qp)
-    for result, why in accepted("hpipm", form, f, qps):
+    for result, why in accepted("hpipm-casadi", form, f, qps):
         assert result.status is Status.SOLVED and why == "" and result.iterations <= 15
 
 
@@ -283,7 +284,7 @@ def test_the_form_does_not_translate_a_hint_nobody_takes(world):
     form = StagewiseForm(f.qp)
     calls = []
     form.hint = lambda hint: calls.append(hint) or hint
-    inner = _NoHint(make_backend("hpipm", form.qp, form="stagewise").solve(
+    inner = _NoHint(make_backend("hpipm-casadi", form.qp, form="stagewise").solve(
         form.update(to_update(f.qp, *qps[0])), None))
     wrapped = FormBackend(inner, form)
     hint = WarmStart(np.zeros(f.qp.n), np.zeros(f.qp.m))

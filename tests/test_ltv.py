@@ -137,7 +137,8 @@ def _solve_steps(world, form_name, solver, steps=4):
     from qpbench.solvers import make_backend
     from qpbench.solvers.forms import build_form, with_form
 
-    if importlib.util.find_spec({"hpipm": "casadi", "daqp": "daqp"}.get(solver, solver)) is None:
+    package = {"hpipm": "casadi", "hpipm-casadi": "casadi", "daqp": "daqp"}.get(solver, solver)
+    if importlib.util.find_spec(package) is None:
         pytest.skip(f"{solver} is not installed")
     tube = ConstraintForm.named("safe")
     mpc = world.mpc(tube)
@@ -157,7 +158,7 @@ def _solve_steps(world, form_name, solver, steps=4):
 
 
 @pytest.mark.parametrize("form_name, solver", [("condensed", "piqp"), ("condensed", "daqp"),
-                                               ("stagewise", "hpipm")])
+                                               ("stagewise", "hpipm-casadi")])
 def test_every_form_poses_the_same_time_varying_qps(loop_world, form_name, solver):
     """Consecutive steps on stages linearised along the plan: each form's optimum is the
     sparse one's (the stages change every step, so a form that kept stale ones would differ)."""

@@ -41,7 +41,7 @@ _KNOWN = {
                     "pip install clarabel"),
         BackendInfo("daqp", "qpbench.solvers.daqp_", "DAQPBackend",
                     "pip install daqp (or, in a qpbench checkout, pip install '.[all]')"),
-        BackendInfo("hpipm", "qpbench.solvers.casadi_hpipm", "HPIPMBackend",
+        BackendInfo("hpipm-casadi", "qpbench.solvers.casadi_hpipm", "CasadiHPIPMBackend",
                     "pip install casadi (or, in a qpbench checkout, pip install '.[casadi]')"),
         BackendInfo("osqp", "qpbench.solvers.osqp_", "OSQPBackend", "pip install osqp"),
         BackendInfo("piqp", "qpbench.solvers.piqp_", "PIQPBackend", "pip install piqp"),

@@ -1,4 +1,4 @@
-"""HPIPM through CasADi: a Riccati-based interior-point method on the stage-wise form.
+"""HPIPM through CasADi (``hpipm-casadi``): a Riccati-based interior-point method, stage-wise.
 
 HPIPM takes the QP of :mod:`formulations.stagewise` with its per-stage dimensions
 (CasADi's ``N``, ``nx``, ``nu``, ``ng`` options, given rather than detected), the stage
@@ -35,7 +35,7 @@ _RETURN = {
 }
 
 
-class HPIPMBackend(CasadiBackend):
+class CasadiHPIPMBackend(CasadiBackend):
     """HPIPM (CasADi's ``hpipm`` conic plugin) on the stage-wise form only.
 
     CasADi reaches HPIPM's OCP QP solver, whose speed is the stage structure. A QP without
@@ -46,8 +46,10 @@ class HPIPMBackend(CasadiBackend):
     condensed QP, so the benchmark does not either.
     """
 
-    name: ClassVar[str] = "hpipm"
-    solver: ClassVar[str] = "hpipm"
+    name: ClassVar[str] = "hpipm-casadi"
+    solver: ClassVar[str] = "hpipm-casadi"
+    """Not qpsolvers' name: HPIPM's settings here are CasADi's spelling of them
+    (``res_g_max`` for HPIPM's ``tol_stat``), their own row in the profile table."""
     plugin: ClassVar[str] = "hpipm"
     capabilities: ClassVar[Capabilities] = Capabilities(
         update=frozenset("qluA"), forms=frozenset({"stagewise"}))
@@ -74,7 +76,7 @@ class HPIPMBackend(CasadiBackend):
                         ) -> dict[str, Any]:
         """The stage dimensions and HPIPM's own options, as CasADi's ``hpipm`` dictionary."""
         if stages is None:
-            raise Unsupported("hpipm needs the stage-wise form's dimensions")
+            raise Unsupported("hpipm-casadi needs the stage-wise form's dimensions")
         return {"N": stages.N, "nx": list(stages.nx), "nu": list(stages.nu),
                 "ng": list(stages.ng), "hpipm": settings}
 
@@ -88,7 +90,7 @@ class HPIPMBackend(CasadiBackend):
         """The form's stages (a QP without them is refused)."""
         stages = getattr(self.qp, "stages", None)
         if stages is None:
-            raise Unsupported("hpipm needs the stage-wise form's dimensions")
+            raise Unsupported("hpipm-casadi needs the stage-wise form's dimensions")
         return stages  # type: ignore[no-any-return]
 
     def _status(self, stats: dict[str, Any]) -> tuple[Status, str]:

@@ -18,10 +18,12 @@ does not guarantee it.
 
 The names follow qpbenchmark's ``solver_settings.py`` where it has them; for cvxopt,
 ecos and kvxopt the gap tolerances are set too, qtqp and sip come from their
-qpsolvers interfaces, and hpipm's are its four absolute residual limits as CasADi passes
-them (it has no relative ones); qpoases, an exact active-set method reached through
-CasADi, has none. Keys are the solver names qpsolvers uses; each setting is marked
-``ABS`` (takes the profile's tolerance) or ``REL`` (takes 0). A solver with no tolerance
+qpsolvers interfaces, and hpipm's are its four absolute residual limits (it has no
+relative ones), under HPIPM's own names (``tol_stat``, as qpsolvers' interface and the
+native backend set them) and, for ``hpipm-casadi``, as CasADi passes them; qpoases, an
+exact active-set method reached through CasADi, has none. Keys are the solver names
+qpsolvers uses (and ``hpipm-casadi``); each setting is marked ``ABS`` (takes the profile's
+tolerance) or ``REL`` (takes 0). A solver with no tolerance
 to set (an exact active-set method) maps to an empty table and honours every profile;
 a solver missing from the table honours ``default`` only.
 
@@ -60,7 +62,8 @@ TOLERANCE_SETTINGS: dict[str, dict[str, str]] = {
     "daqp": {"primal_tol": ABS, "dual_tol": ABS},
     "ecos": {"feastol": ABS, "abstol": ABS, "reltol": REL},
     "highs": {"primal_feasibility_tolerance": ABS, "dual_feasibility_tolerance": ABS},
-    "hpipm": {"res_g_max": ABS, "res_b_max": ABS, "res_d_max": ABS, "res_m_max": ABS},
+    "hpipm": {"tol_stat": ABS, "tol_eq": ABS, "tol_ineq": ABS, "tol_comp": ABS},
+    "hpipm-casadi": {"res_g_max": ABS, "res_b_max": ABS, "res_d_max": ABS, "res_m_max": ABS},
     "kvxopt": {"feastol": ABS, "abstol": ABS, "reltol": REL},
     "osqp": {"eps_abs": ABS, "eps_rel": REL},
     "piqp": {"eps_abs": ABS, "eps_rel": REL, "eps_duality_gap_abs": ABS,
@@ -75,8 +78,8 @@ TOLERANCE_SETTINGS: dict[str, dict[str, str]] = {
 }
 ITERATION_SETTINGS: dict[str, str] = {
     "clarabel": "max_iter", "cvxopt": "maxiters", "daqp": "iter_limit", "ecos": "max_iters",
-    "hpipm": "iter_max", "osqp": "max_iter", "piqp": "max_iter", "proxqp": "max_iter",
-    "qpalm": "max_iter", "qpoases": "nWSR", "scs": "max_iters",
+    "hpipm": "iter_max", "hpipm-casadi": "iter_max", "osqp": "max_iter", "piqp": "max_iter",
+    "proxqp": "max_iter", "qpalm": "max_iter", "qpoases": "nWSR", "scs": "max_iters",
 }
 """Each solver's cap on iterations per solve (what ``iter=B`` sets; for the active-set
 methods, DAQP and qpOASES, working-set changes); a solver missing here has no budget to
