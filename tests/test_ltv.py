@@ -130,7 +130,7 @@ def test_bad_model_options_are_one_line(capsys, tmp_path):
               "unknown model 'rigid'", "affine, ltv")
 
 
-def _solve_steps(world, form_name, solver, steps=4):
+def _solve_steps(world, form_name, solver, steps=4, mode="hot"):
     """Objectives of a few consecutive ltv MPC steps, each on freshly linearised stages."""
     import importlib.util
 
@@ -144,7 +144,7 @@ def _solve_steps(world, form_name, solver, steps=4):
     mpc = world.mpc(tube)
     params = world.mpc_parameters(mpc, tube)
     form = build_form(form_name, mpc.qp)
-    backend = with_form(make_backend(solver, form.qp, mode="hot", profile="high",
+    backend = with_form(make_backend(solver, form.qp, mode=mode, profile="high",
                                      form=form.name), form)
     x, plan, objectives = np.zeros(10), None, []
     for _ in range(steps):
@@ -158,6 +158,7 @@ def _solve_steps(world, form_name, solver, steps=4):
 
 
 @pytest.mark.parametrize("form_name, solver", [("condensed", "piqp"), ("condensed", "daqp"),
+                                               ("stagewise", "hpipm"),
                                                ("stagewise", "hpipm-casadi")])
 def test_every_form_poses_the_same_time_varying_qps(loop_world, form_name, solver):
     """Consecutive steps on stages linearised along the plan: each form's optimum is the

@@ -81,7 +81,8 @@ def test_every_native_backend_takes_its_budget_and_stops_there(name):
     assert result.status is not Status.SOLVED and result.iterations <= 1
 
 
-OWN_FORM = [(s, f) for s, f in (("daqp", "condensed"), ("hpipm-casadi", "stagewise"),
+OWN_FORM = [(s, f) for s, f in (("daqp", "condensed"), ("hpipm", "stagewise"),
+                                 ("hpipm-casadi", "stagewise"),
                                  ("qpoases", "condensed")) if s in available()]
 
 

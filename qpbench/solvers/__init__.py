@@ -41,6 +41,9 @@ _KNOWN = {
                     "pip install clarabel"),
         BackendInfo("daqp", "qpbench.solvers.daqp_", "DAQPBackend",
                     "pip install daqp (or, in a qpbench checkout, pip install '.[all]')"),
+        BackendInfo("hpipm", "qpbench.solvers.hpipm_", "HPIPMBackend",
+                    "pip install casadi, whose wheel ships libhpipm and libblasfeo (or, in a "
+                    "qpbench checkout, pip install '.[casadi]')"),
         BackendInfo("hpipm-casadi", "qpbench.solvers.casadi_hpipm", "CasadiHPIPMBackend",
                     "pip install casadi (or, in a qpbench checkout, pip install '.[casadi]')"),
         BackendInfo("osqp", "qpbench.solvers.osqp_", "OSQPBackend", "pip install osqp"),

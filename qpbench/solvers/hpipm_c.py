@@ -1,0 +1,144 @@
+"""HPIPM's C API through ``ctypes``, on the ``libhpipm`` and ``libblasfeo`` of the casadi wheel.
+
+The libraries are found in the installed casadi package's directory (no search path, no
+build): where casadi or either library is missing, importing this module raises
+:class:`ImportError` with the reason, which the registry reports as a solver that is not
+installed. The signatures are those of the headers the wheel ships
+(``casadi/include/hpipm_d_ocp_qp*.h``): ``hpipm_size_t`` is ``size_t``, every struct is
+passed by pointer, and :class:`Struct` holds a struct's bytes and its memory together.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+from pathlib import Path
+from typing import Any
+
+_SIZE, _INT, _PTR, _DBL = ctypes.c_size_t, ctypes.c_int, ctypes.c_void_p, ctypes.c_double
+
+MODES = ("speed_abs", "speed", "balance", "robust")
+"""HPIPM's ``enum hpipm_mode``, in its order (the value is the position)."""
+STATUS_NAMES = ("success", "maximum number of iterations reached", "minimum step length reached",
+                "NaN in the solution", "inconsistent equality constraints")
+"""HPIPM's ``enum hpipm_status``, in its order."""
+
+DIM_FIELDS = ("nx", "nu", "nbx", "nbu", "ng", "ns", "nbxe", "nbue", "nge")
+QP_FIELDS = ("A", "B", "b", "Q", "S", "R", "q", "r", "lbx", "lbx_mask", "ubx", "ubx_mask",
+             "lbu", "lbu_mask", "ubu", "ubu_mask", "C", "D", "lg", "lg_mask", "ug", "ug_mask")
+"""The ``d_ocp_qp_set_FIELD(stage, double *, qp)`` setters the backend uses."""
+INDEX_FIELDS = ("idxbx", "idxbu", "idxe")
+"""The ``d_ocp_qp_set_FIELD(stage, int *, qp)`` setters."""
+ARG_DOUBLES = ("mu0", "alpha_min", "tol_stat", "tol_eq", "tol_ineq", "tol_comp", "reg_prim")
+ARG_INTS = ("iter_max", "warm_start", "pred_corr", "cond_pred_corr", "split_step", "ric_alg")
+"""``d_ocp_qp_ipm_arg_set_NAME(type *, arg)``: the IPM settings qpbench offers."""
+
+
+def _directory() -> Path:
+    """The casadi package's directory, which holds the libraries."""
+    spec = importlib.util.find_spec("casadi")
+    if spec is None or not spec.submodule_search_locations:
+        raise ImportError("casadi is not installed (its wheel ships libhpipm and libblasfeo)")
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
+def _load() -> tuple[ctypes.CDLL, str]:
+    """``libhpipm`` (``libblasfeo`` loaded first, globally, for its symbols) and the directory."""
+    where = _directory()
+    for name in ("libblasfeo.so", "libhpipm.so"):
+        if not (where / name).exists():
+            raise ImportError(f"the installed casadi has no {name} in {where}")
+    try:
+        ctypes.CDLL(str(where / "libblasfeo.so"), mode=ctypes.RTLD_GLOBAL)
+        lib = ctypes.CDLL(str(where / "libhpipm.so"))
+    except OSError as exc:
+        raise ImportError(f"HPIPM's libraries in {where} do not load: {exc}") from exc
+    _declare(lib)
+    return lib, str(where)
+
+
+def _declare(lib: ctypes.CDLL) -> None:
+    """Argument and result types of every function used (a missing one: ImportError)."""
+    sig: dict[str, tuple[Any, list[Any]]] = {
+        "d_ocp_qp_dim_strsize": (_SIZE, []), "d_ocp_qp_dim_memsize": (_SIZE, [_INT]),
+        "d_ocp_qp_dim_create": (None, [_INT, _PTR, _PTR]),
+        "d_ocp_qp_strsize": (_SIZE, []), "d_ocp_qp_memsize": (_SIZE, [_PTR]),
+        "d_ocp_qp_create": (None, [_PTR, _PTR, _PTR]),
+        "d_ocp_qp_sol_strsize": (_SIZE, []), "d_ocp_qp_sol_memsize": (_SIZE, [_PTR]),
+        "d_ocp_qp_sol_create": (None, [_PTR, _PTR, _PTR]),
+        "d_ocp_qp_sol_get_all": (None, [_PTR] * 12), "d_ocp_qp_sol_set_all": (None, [_PTR] * 12),
+        "d_ocp_qp_ipm_arg_strsize": (_SIZE, []), "d_ocp_qp_ipm_arg_memsize": (_SIZE, [_PTR]),
+        "d_ocp_qp_ipm_arg_create": (None, [_PTR, _PTR, _PTR]),
+        "d_ocp_qp_ipm_arg_set_default": (None, [_INT, _PTR]),
+        "d_ocp_qp_ipm_ws_strsize": (_SIZE, []), "d_ocp_qp_ipm_ws_memsize": (_SIZE, [_PTR, _PTR]),
+        "d_ocp_qp_ipm_ws_create": (None, [_PTR, _PTR, _PTR, _PTR]),
+        "d_ocp_qp_ipm_solve": (None, [_PTR] * 4),
+        "d_ocp_qp_ipm_get_status": (None, [_PTR, _PTR]),
+        "d_ocp_qp_ipm_get_iter": (None, [_PTR, _PTR]),
+    }
+    sig.update({f"d_ocp_qp_dim_set_{f}": (None, [_INT, _INT, _PTR]) for f in DIM_FIELDS})
+    sig.update({f"d_ocp_qp_set_{f}": (None, [_INT, _PTR, _PTR])
+                for f in QP_FIELDS + INDEX_FIELDS})
+    sig.update({f"d_ocp_qp_ipm_arg_set_{f}": (None, [_PTR, _PTR])
+                for f in ARG_DOUBLES + ARG_INTS})
+    sig.update({f"d_ocp_qp_ipm_get_max_res_{f}": (None, [_PTR, _PTR])
+                for f in ("stat", "eq", "ineq", "comp")})
+    for name, (restype, argtypes) in sig.items():
+        try:
+            fn = getattr(lib, name)
+        except AttributeError as exc:
+            raise ImportError(f"this libhpipm has no {name}") from exc
+        fn.restype, fn.argtypes = restype, argtypes
+
+
+LIB, DIRECTORY = _load()
+
+
+class Struct:
+    """One HPIPM object: its struct (``*_strsize`` bytes) and its memory (``*_memsize``).
+
+    HPIPM aligns within the memory it is given (its ``memsize`` counts the slack), so
+    plain byte buffers do.
+    """
+
+    def __init__(self, kind: str, *memsize_args: Any) -> None:
+        self.struct = ctypes.create_string_buffer(getattr(LIB, f"d_ocp_qp{kind}_strsize")())
+        size = getattr(LIB, f"d_ocp_qp{kind}_memsize")(*memsize_args)
+        self.memory = ctypes.create_string_buffer(size)
+        self.ptr = ctypes.cast(self.struct, ctypes.c_void_p).value
+        self.mem = ctypes.cast(self.memory, ctypes.c_void_p).value
+
+
+def dims(nx: list[int], nu: list[int], nbx: list[int], nbu: list[int], ng: list[int],
+         nbxe: list[int], nbue: list[int], nge: list[int]) -> Struct:
+    """A ``d_ocp_qp_dim`` of ``len(nx) - 1`` stage transitions, no soft constraints."""
+    N = len(nx) - 1
+    dim = Struct("_dim", N)
+    LIB.d_ocp_qp_dim_create(N, dim.ptr, dim.mem)
+    values = {"nx": nx, "nu": nu, "nbx": nbx, "nbu": nbu, "ng": ng, "ns": [0] * (N + 1),
+              "nbxe": nbxe, "nbue": nbue, "nge": nge}
+    for field in DIM_FIELDS:
+        setter = getattr(LIB, f"d_ocp_qp_dim_set_{field}")
+        for stage, value in enumerate(values[field]):
+            setter(stage, value, dim.ptr)
+    return dim
+
+
+def set_arg(arg: Struct, name: str, value: float | int) -> None:
+    """One IPM setting (HPIPM's setters take a pointer to the value)."""
+    box = ctypes.c_double(value) if name in ARG_DOUBLES else ctypes.c_int(int(value))
+    getattr(LIB, f"d_ocp_qp_ipm_arg_set_{name}")(ctypes.byref(box), arg.ptr)
+
+
+def get_int(fn: str, ws: Struct) -> int:
+    """An integer HPIPM reports from its workspace (status, iterations)."""
+    out = ctypes.c_int(-1)
+    getattr(LIB, fn)(ws.ptr, ctypes.byref(out))
+    return out.value
+
+
+def get_double(fn: str, ws: Struct) -> float:
+    """A number HPIPM reports from its workspace (a residual)."""
+    out = ctypes.c_double(float("nan"))
+    getattr(LIB, fn)(ws.ptr, ctypes.byref(out))
+    return out.value

@@ -1,0 +1,160 @@
+"""HPIPM on its own C API: the sparse optimum, mapped answers the harness accepts, modes.
+
+The exact solves are Clarabel's at the ``high`` profile on the sparse QP. Skipped where
+casadi (whose wheel ships HPIPM's libraries) is not installed.
+"""
+
+import importlib.util
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_constraint_forms import lmpc_qps
+from test_stagewise import mpc_qps, to_update
+
+from formulations.qp import WarmStart
+from formulations.stagewise import StagewiseForm
+from qpbench.control.scenario import ConstraintForm, World
+from qpbench.errors import ConfigError, Unsupported
+from qpbench.measure.acceptance import failure_reason
+from qpbench.measure.residuals import ResidualChecker
+from qpbench.solvers import Status, backend_class, make_backend
+from qpbench.world.track_file import load_track
+
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("casadi") is None,
+                                reason="casadi is not installed: pip install '.[casadi]'")
+
+
+@pytest.fixture(scope="module")
+def world():
+    return World(load_track("paper"))
+
+
+@pytest.fixture(scope="module")
+def loop_world():
+    from test_ltv import PLANT
+
+    return World(load_track("loop"), plant=PLANT, model="ltv")
+
+
+def steps_of(world, controller, constraints):
+    form = ConstraintForm.named(constraints)
+    if controller == "mpc":
+        return mpc_qps(world, form)
+    f, qps = lmpc_qps(world, form, steps=[60, 61, 62, 700, 1500])
+    return f, [qp[:4] for qp in qps]
+
+
+def solved(f, qps, mode="hot", profile="high", settings=None):
+    """Each step's native answer in the sparse QP's terms, beside Clarabel's and the judge's."""
+    form = StagewiseForm(f.qp)
+    backend = make_backend("hpipm", form.qp, mode=mode, profile=profile, form="stagewise",
+                           settings=settings)
+    checker = ResidualChecker(f.qp, f.step_cost)
+    for step in qps:
+        update = to_update(f.qp, *step)
+        f.qp.apply(update)
+        result = backend.solve(form.update(update), None)
+        exact = make_backend("clarabel", f.qp, mode="cold", profile="high").solve(update, None)
+        assert exact.status is Status.SOLVED
+        if result.x is None:
+            yield result, exact, "no answer"
+            continue
+        x, y = form.expand(result.x, result.y)
+        result = replace(result, x=x, y=y)
+        yield result, exact, failure_reason(result, checker(x, y), backend.accept_tolerance,
+                                            f.layout)
+
+
+@pytest.mark.parametrize("constraints", ["paper", "safe"])
+@pytest.mark.parametrize("controller", ["mpc", "lmpc"])
+def test_the_sparse_optimum_and_an_accepted_answer(world, controller, constraints):
+    """Objective within 1e-8 of the exact sparse solve's; the mapped answer passes the rule."""
+    f, qps = steps_of(world, controller, constraints)
+    for result, exact, why in solved(f, qps):
+        assert result.status is Status.SOLVED and why == "", (result.message, why)
+        ours, theirs = f.qp.objective(result.x), f.qp.objective(exact.x)
+        assert abs(ours - theirs) <= 1e-8 * max(1.0, abs(theirs))
+        assert 0 < result.iterations <= 100
+
+
+def test_multipliers_are_the_sparse_problems(world):
+    """MPC (P > 0: one optimum): HPIPM's pi and lam, mapped, are Clarabel's row multipliers,
+    with active bounds of both signs among them."""
+    f, qps = steps_of(world, "mpc", "paper")
+    for result, exact, _ in solved(f, qps[:2], mode="cold"):
+        scale = max(1.0, np.abs(exact.y).max())
+        np.testing.assert_allclose(result.y, exact.y, atol=1e-5 * scale)
+        assert (exact.y > 1e-3 * scale).any() and (exact.y < -1e-3 * scale).any()
+
+
+def test_hot_sets_only_what_changes(world):
+    """Hot: one workspace; a repeated QP sets no array, a new step some, never all."""
+    f, qps = steps_of(world, "lmpc", "safe")
+    form = StagewiseForm(f.qp)
+    backend = make_backend("hpipm", form.qp, mode="hot", form="stagewise")
+    calls = []
+    original = backend._set
+    backend._set = lambda slots: (calls.append(len(slots)), original(slots))[1]
+    for step in (qps[0], qps[0], qps[1]):
+        update = to_update(f.qp, *step)
+        f.qp.apply(update)
+        assert backend.solve(form.update(update), None).status is Status.SOLVED
+    every = len(backend._map.slots)
+    assert calls[0] == every and calls[1] == 0 and 0 < calls[2] < every
+
+
+def test_modes_declared_and_honoured(world):
+    """cold, warm and hot; cold ignores the hint, warm and hot start from it."""
+    assert backend_class("hpipm").capabilities.modes == ("cold", "warm", "hot")
+    f, qps = steps_of(world, "mpc", "paper")
+    form = StagewiseForm(f.qp)
+    update = to_update(f.qp, *qps[1])
+    f.qp.apply(update)
+    first = make_backend("hpipm", form.qp, mode="cold", form="stagewise").solve(
+        form.update(update), None)
+    hint = form.hint(WarmStart(*form.expand(first.x, first.y)))
+    for mode in ("cold", "warm", "hot"):
+        backend = make_backend("hpipm", form.qp, mode=mode, form="stagewise")
+        assert backend.takes_hint is (mode != "cold")
+        result = backend.solve(form.update(update), hint if mode != "cold" else None)
+        assert result.status is Status.SOLVED
+        if mode == "cold":
+            assert result.iterations == first.iterations and result.setup_ns > 0
+        else:  # started at the optimum: fewer iterations than from HPIPM's own point
+            assert result.iterations < first.iterations
+
+
+def test_bad_settings_are_refused():
+    cls = backend_class("hpipm")
+    with pytest.raises(ConfigError, match="unknown mode 'fastest'"):
+        cls.check_settings({"mode": "fastest"})
+    with pytest.raises(ConfigError, match="unknown setting"):
+        cls.check_settings({"inf": 1e4})
+    with pytest.raises(ConfigError, match="at least 0"):
+        cls.check_settings({"tol_stat": -1.0})
+    cls.check_settings({"mode": "balance", "iter_max": 50, "tol_comp": 1e-7})
+
+
+def test_the_profile_sets_hpipms_tolerances(world):
+    f, _ = steps_of(world, "mpc", "paper")
+    high = make_backend("hpipm", StagewiseForm(f.qp).qp, profile="high", form="stagewise")
+    assert {k: high.solver_settings[k] for k in ("tol_stat", "tol_eq", "tol_ineq", "tol_comp")
+            } == dict.fromkeys(("tol_stat", "tol_eq", "tol_ineq", "tol_comp"), 1e-9)
+
+
+def test_the_stagewise_form_only(world):
+    f, _ = steps_of(world, "mpc", "paper")
+    with pytest.raises(Unsupported, match="stagewise"):
+        make_backend("hpipm", f.qp, form="sparse")
+
+
+def test_the_ltv_models_varying_stages(loop_world):
+    """Consecutive ltv MPC steps, A_k, B_k, b_k new at each: native HPIPM's optimum is the
+    sparse one's, hot (only the changed arrays set) and cold."""
+    from test_ltv import _solve_steps
+
+    reference = _solve_steps(loop_world, "sparse", "clarabel")
+    for mode in ("hot", "cold"):
+        ours = _solve_steps(loop_world, "stagewise", "hpipm", mode=mode)
+        np.testing.assert_allclose(ours, reference, rtol=1e-8)
