@@ -18,6 +18,7 @@ from formulations import _kernels as formulation_kernels
 from qpbench.control import _kernels as control_kernels
 from qpbench.measure import _kernels as measure_kernels
 from qpbench.world import _kernels as world_kernels
+from qpbench.world import _linearise as linearise_kernels
 
 BUNDLES = [
     (formulation_kernels.write_horizon, (formulation_kernels.HorizonMaps,)),
@@ -39,6 +40,7 @@ BUNDLES = [
     (world_kernels.lap_step, (world_kernels.LapStepArrays,)),
     (measure_kernels.residuals, (measure_kernels.ResidualArrays,)),
     (control_kernels.nearest_around, (control_kernels.SafeSetSearch,)),
+    (linearise_kernels.linearise_steps, (linearise_kernels.StepMaps,)),
 ]
 
 
@@ -56,7 +58,7 @@ def test_a_bundle_names_its_kernels_leading_parameters(kernel, bundles):
 
 def test_every_bundle_of_the_kernel_modules_is_checked():
     modules = (formulation_kernels, condensing_kernels, varying_kernels, world_kernels,
-               measure_kernels, control_kernels)
+               measure_kernels, control_kernels, linearise_kernels)
     defined = {obj for module in modules for obj in vars(module).values()
                if isinstance(obj, type) and issubclass(obj, tuple)
                and obj.__module__ == module.__name__}

@@ -32,9 +32,9 @@ class Recording:
     def __init__(self):
         self.points = []
 
-    def linearise(self, xs, us):
+    def linearise(self, xs, us, out=None):
         self.points.append((xs.copy(), us.copy()))
-        return PLANT.linearise(xs, us)
+        return PLANT.linearise(xs, us, out)
 
     def jacobian_pattern(self):
         return PLANT.jacobian_pattern()

@@ -55,9 +55,10 @@ fastest laps held 90.15 to 90.70 s from lap 4 on, inside the tube."""
 class Linearisable(Protocol):
     """A plant whose step can be linearised (:class:`qpbench.world.plant.NonlinearPlant`)."""
 
-    def linearise(self, xs: np.ndarray, us: np.ndarray
+    def linearise(self, xs: np.ndarray, us: np.ndarray,
+                  out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The step's Jacobians and offsets about K states and inputs."""
+        """The step's Jacobians and offsets about K states and inputs (into ``out``)."""
 
     def jacobian_pattern(self) -> tuple[np.ndarray, np.ndarray]:
         """Where the Jacobians can be nonzero."""
@@ -77,8 +78,9 @@ class AlongThePlan:
         self.formulation: RecedingQP = inner.formulation
         h = self.formulation.horizon
         self.N, self._hover = h.N, np.tile(hover, (h.N, 1))
-        self._xs = np.empty((h.N, h.model.nx))
-        self._us = np.empty((h.N, h.model.nu))
+        nx, nu = h.model.nx, h.model.nu
+        self._xs, self._us = np.empty((h.N, nx)), np.empty((h.N, nu))
+        self._stages = (np.empty((h.N, nx, nx)), np.empty((h.N, nx, nu)), np.empty((h.N, nx)))
 
     def reset(self) -> None:
         """Start a lap: the inner parameters'."""
@@ -91,7 +93,7 @@ class AlongThePlan:
     def write(self, x: np.ndarray, previous: np.ndarray | None) -> tuple[QPUpdate, int]:
         """Write the stages about the previous plan (module docstring), then the rest."""
         self._points(x, previous)
-        self.formulation.write_stages(*self.plant.linearise(self._xs, self._us))
+        self.formulation.write_stages(*self.plant.linearise(self._xs, self._us, self._stages))
         return self.inner.write(x, previous)
 
     def _points(self, x: np.ndarray, previous: np.ndarray | None) -> None:

@@ -41,7 +41,17 @@ from functools import cached_property
 
 import numpy as np
 
-from qpbench.world.drone import N_STATES, POSITION, STATE_BOUND, VELOCITY, DroneModel, S, U
+from qpbench.world._linearise import StepMaps, linearise_steps
+from qpbench.world.drone import (
+    N_INPUTS,
+    N_STATES,
+    POSITION,
+    STATE_BOUND,
+    VELOCITY,
+    DroneModel,
+    S,
+    U,
+)
 
 PLANTS = ("affine", "nonlinear")
 """The plants ``--plant`` names: the paper's model itself, or :class:`NonlinearPlant`."""
@@ -197,43 +207,37 @@ class NonlinearPlant:
         M = np.stack(columns[:2], axis=2)  # (3, 2 rows, 2 columns)
         return M, columns[2]
 
-    def linearise(self, xs: np.ndarray, us: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @cached_property
+    def _maps(self) -> StepMaps:
+        """The constant arguments of :func:`qpbench.world._linearise.linearise_steps`."""
+        p = self.params
+        M, G = self._translation
+        return StepMaps(
+            self.model.A, self.model.B, self.model.C, np.ascontiguousarray(M),
+            np.ascontiguousarray(G), (1.0 + p.thrust_map_error) * p.thrust_gain, p.gravity,
+            POSITION.astype(np.int64), VELOCITY.astype(np.int64), int(S.TH1), int(S.TH2),
+            int(U.THRUST))
+
+    def linearise(self, xs: np.ndarray, us: np.ndarray, out: tuple[np.ndarray, np.ndarray,
+                  np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         r"""The step's exact Jacobians about each of K states and inputs, and their offsets.
 
         Returns ``A`` (K, 10, 10), ``B`` (K, 10, 3) and ``c`` (K, 10) such that
         :math:`A_k x + B_k u + c_k` is the first-order model of :meth:`step` about
-        ``(xs[k], us[k])`` and equals the step there.
+        ``(xs[k], us[k])`` and equals the step there; into ``out`` when given. One compiled
+        call (:func:`qpbench.world._linearise.linearise_steps`).
         """
-        xs, us = np.atleast_2d(xs), np.atleast_2d(us)
+        xs = np.ascontiguousarray(np.atleast_2d(xs), dtype=float)
+        us = np.ascontiguousarray(np.atleast_2d(us), dtype=float)
         K = xs.shape[0]
-        p = self.params
-        M, G = self._translation
-        pitch, roll, thrust = xs[:, S.TH1], xs[:, S.TH2], us[:, U.THRUST]
-        sp_, cp, sr, cr = np.sin(pitch), np.cos(pitch), np.sin(roll), np.cos(roll)
-        gain = (1.0 + p.thrust_map_error) * p.thrust_gain
-        direction = np.stack([sp_, cp * sr, cp * cr], axis=1)  # (K, 3)
-        d_pitch = np.stack([cp, -sp_ * sr, -sp_ * cr], axis=1) * (gain * thrust)[:, None]
-        d_roll = np.stack([np.zeros(K), cp * cr, -cp * sr], axis=1) * (gain * thrust)[:, None]
-        A = np.repeat(self.model.A[None], K, axis=0)
-        B = np.repeat(self.model.B[None], K, axis=0)
-        forcing = gain * thrust[:, None] * direction
-        forcing[:, 2] -= p.gravity
-        nxt = np.empty((K, N_STATES))
-        nxt[:] = xs @ self.model.A.T + us @ self.model.B.T + self.model.C
-        for axis, (row_p, row_v) in enumerate(zip(POSITION, VELOCITY)):
-            rows = [row_p, row_v]
-            A[:, rows, :] = 0.0
-            A[:, rows, row_p] = M[axis][:, 0]
-            A[:, rows, row_v] = M[axis][:, 1]
-            A[:, rows, S.TH1] = G[axis] * d_pitch[:, axis, None]
-            A[:, rows, S.TH2] = G[axis] * d_roll[:, axis, None]
-            B[:, rows, :] = 0.0
-            B[:, rows, U.THRUST] = G[axis] * (gain * direction[:, axis])[:, None]
-            state = np.stack([xs[:, row_p], xs[:, row_v]], axis=1)  # (K, 2)
-            nxt[:, rows] = state @ M[axis].T + forcing[:, axis, None] * G[axis]
-        c = nxt - np.einsum("kij,kj->ki", A, xs) - np.einsum("kij,kj->ki", B, us)
-        return A, B, c
+        if xs.shape != (K, N_STATES) or us.shape != (K, N_INPUTS):
+            raise ValueError(f"linearise: xs must be (K, {N_STATES}) and us (K, {N_INPUTS}), "
+                             f"got {xs.shape} and {us.shape}")
+        if out is None:
+            out = (np.empty((K, N_STATES, N_STATES)), np.empty((K, N_STATES, N_INPUTS)),
+                   np.empty((K, N_STATES)))
+        linearise_steps(*self._maps, xs, us, *out)
+        return out
 
     def jacobian_pattern(self) -> tuple[np.ndarray, np.ndarray]:
         """Where :meth:`linearise`'s ``A`` and ``B`` can be nonzero, at any state and input."""
