@@ -17,7 +17,7 @@ from qpbench.cli.commands import COMMANDS
 from qpbench.cli.optimal import optimal_command
 from qpbench.cli.parser import SUBCOMMANDS, build_parser
 from qpbench.cli.runner import run_command
-from qpbench.cli.signals import interrupted, sigterm_as_interrupt
+from qpbench.cli.signals import interrupted, interrupts_raised
 from qpbench.cli.tradeoff import merge, tradeoff
 from qpbench.errors import QPBenchError, UsageError
 from qpbench.measure.replay import run_replay
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run" and args.resume is not None:
             args = _resumed(parser, argv, args.resume)
-        with sigterm_as_interrupt():
+        with interrupts_raised():
             return _dispatch(args, argv)
     except QPBenchError as exc:
         print(f"qpbench: error: {exc}", file=sys.stderr)
@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"qpbench: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (qpbench.cli.signals)
-        return interrupted(exc)
+        return interrupted(exc, args.command)
 
 
 def _with_default_command(argv: list[str]) -> list[str]:

@@ -32,6 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from qpbench.errors import ConfigError
+from qpbench.interrupts import raise_pending
 from qpbench.world.drone import INPUT_BOUND, N_INPUTS, N_STATES, POSITION, STATE_BOUND, DroneModel
 from qpbench.world.waypoints import Waypoints
 
@@ -207,6 +208,7 @@ class MaxProgress:
                              f"{u.shape} and {s.shape}")
         z0 = np.r_[x.ravel(), u.ravel(), s]
         answer = self._solver(x0=z0, **self._bounds())
+        raise_pending()  # IPOPT stops on Ctrl-C with a status: the interrupt is not an answer
         z = np.asarray(answer["x"]).ravel()
         nx, nu, _ = self._sizes
         stats = self._solver.stats()

@@ -28,6 +28,7 @@ import numpy as np
 
 from formulations.qp import QPUpdate, SparseQP, WarmStart
 from qpbench.errors import ConfigError, Unsupported
+from qpbench.interrupts import raise_pending
 from qpbench.solvers.profiles import accept_tolerance, check_profile, profile_settings
 from qpbench.solvers.settings import blame, check_values, coerced
 
@@ -251,8 +252,17 @@ class Backend(ABC):
         """Solve the next QP of the sequence, honouring the mode.
 
         ``self.qp`` must already hold the update's values (a formulation writes them
-        there); a fresh setup reads it, a hot workspace takes ``update``.
+        there); a fresh setup reads it, a hot workspace takes ``update``. An interrupt
+        that arrived during the native calls is raised when they return, whatever the
+        solver made of it (:func:`~qpbench.interrupts.raise_pending`).
         """
+        try:
+            return self._cycle(update, hint)
+        finally:
+            raise_pending()
+
+    def _cycle(self, update: QPUpdate, hint: WarmStart | None) -> SolveResult:
+        """:meth:`solve`'s setup or update, hint and solve, each timed apart."""
         setup_ns = update_ns = 0
         if self.mode == "hot" and self._ready:
             t0 = time.perf_counter_ns()

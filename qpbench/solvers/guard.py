@@ -32,6 +32,7 @@ from multiprocessing.connection import Connection, Pipe
 from typing import Any
 
 from formulations.qp import QPUpdate, WarmStart
+from qpbench import interrupts
 from qpbench.solvers.base import Backend, SolveResult, Status
 
 SOLVE_LIMIT_S = 60.0
@@ -144,6 +145,7 @@ def follow_parent(parent: int) -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    interrupts.clear()  # a note the parent had at the fork is the parent's
     die_with_parent(parent)
 
 
