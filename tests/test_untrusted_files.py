@@ -88,8 +88,9 @@ def test_results_json_that_is_not_results_is_one_line(run_dir, capsys, text, mes
 def test_a_results_file_past_the_size_limit_is_refused_unread(run_dir, capsys, monkeypatch):
     monkeypatch.setattr(readers, "MAX_TEXT_BYTES", 1000)
     one_error(capsys, ["report", str(run_dir)], "larger than 1000 bytes")
-    if Path("/dev/zero").exists():  # a device: read up to the limit only
-        one_error(capsys, ["compare", "/dev/zero", str(DATA)], "larger than 1000 bytes")
+    if Path("/dev/zero").exists():  # a device: refused unread (tests/test_nothing_blocks.py)
+        one_error(capsys, ["compare", "/dev/zero", str(DATA)], "a character device, not a "
+                  "regular file")
 
 
 def test_load_results_accepts_the_small_run_and_extra_keys(run_dir):

@@ -17,8 +17,6 @@ import gzip
 import io
 import json
 import math
-import os
-import stat
 import struct
 import zipfile
 import zlib
@@ -27,6 +25,8 @@ from pathlib import Path
 from typing import IO, Any, cast
 
 import numpy as np
+
+from qpbench.untrusted import open_regular
 
 MAX_TEXT_BYTES = 1 << 28
 """Largest JSON file read whole (256 MiB; a 30-lap run's results.json takes ~1 MB)."""
@@ -60,10 +60,11 @@ def why(exc: BaseException) -> str:
 def read_bounded(path: Path, limit: int | None = None) -> bytes:
     """The bytes of ``path``; :class:`Unreadable` past ``limit`` (:data:`MAX_TEXT_BYTES`).
 
-    ``OSError`` when the system cannot read it.
+    ``OSError`` when the system cannot read it, or it is not a regular file (a pipe, a
+    device: :func:`~qpbench.untrusted.open_regular`, which never blocks).
     """
     limit = MAX_TEXT_BYTES if limit is None else limit
-    with open(path, "rb") as fh:
+    with open_regular(path) as fh:
         data = fh.read(limit + 1)
     if len(data) > limit:
         raise Unreadable(f"larger than {limit} bytes")
@@ -99,11 +100,10 @@ def read_csv(path: Path) -> Iterator[list[str]]:
     A name ending in ``.gz`` is read through gzip (how a committed example keeps its
     per-solve table small).
 
-    Raises ``OSError`` when it cannot be opened, :class:`Unreadable` when it is not CSV.
+    Raises ``OSError`` when it cannot be opened or is not a regular file, :class:`Unreadable`
+    when it is not CSV.
     """
-    with open(path, "rb") as raw:
-        if not stat.S_ISREG(os.fstat(raw.fileno()).st_mode):
-            raise Unreadable("not a regular file")
+    with open_regular(path) as raw:
         binary = gzip.GzipFile(fileobj=raw) if path.name.endswith(".gz") else raw
         fh = io.TextIOWrapper(cast(IO[bytes], binary), encoding="utf-8", newline="")
         try:
@@ -122,12 +122,12 @@ def read_npz(path: Path, limit: int | None = None) -> dict[str, np.ndarray]:
     Raises
     ------
     OSError
-        When the file cannot be opened.
+        When the file cannot be opened, or is not a regular file.
     Unreadable
         When it is not an archive of plain arrays that its bytes can hold.
 
     """
-    with open(path, "rb") as fh:
+    with open_regular(path) as fh:
         try:
             return _members(fh, MAX_NPZ_BYTES if limit is None else limit)
         except Unreadable:

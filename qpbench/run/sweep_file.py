@@ -30,6 +30,7 @@ any point is made, and any fault is one line naming it.
 from __future__ import annotations
 
 import itertools
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,6 +69,10 @@ MAX_GRID_VALUES = 1000
 """Most values one grid key may list."""
 MAX_SWEEP_BYTES = 1 << 20
 """Largest sweep file read (1 MiB)."""
+MAX_GRID_POINTS = 10_000
+"""Most points a grid may make (a sweep's, a tradeoff's), counted before one is built:
+each point is a flight of its own, so a grid past this is a typo or an attack, and its
+list alone (1000 values on each of a sweep's 11 keys) would not fit in memory."""
 
 
 @dataclass(frozen=True)
@@ -120,7 +125,7 @@ def load_sweep(path: Path) -> list[Point]:
         raise ConfigError(f"sweep '{path}': needs a [grid] table and at most a [sweep] table"
                           + (f", not {sorted(unknown)}" if unknown else ""))
     controllers = _controllers(data.get("sweep", {}), f"sweep '{path}'")
-    grid = _grid(data["grid"], f"sweep '{path}'", any(c != "lqr" for c in controllers))
+    grid = _grid(data["grid"], f"sweep '{path}'", controllers)
     return _points(controllers, grid)
 
 
@@ -135,11 +140,11 @@ def _controllers(raw: Any, where: str) -> list[str]:
     return controllers
 
 
-def _grid(raw: Any, where: str, tube: bool) -> dict[str, list[Any]]:
-    """The grid's values, checked.
+def _grid(raw: Any, where: str, controllers: list[str]) -> dict[str, list[Any]]:
+    """The grid's values, checked, and the number of points they make.
 
-    Its tracks must leave a tube in its constraints when ``tube`` (MPC or LMPC is swept:
-    LQR has none).
+    Its tracks must leave a tube in its constraints when MPC or LMPC is swept (LQR has
+    none).
     """
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: [grid] must be a table")
@@ -161,8 +166,27 @@ def _grid(raw: Any, where: str, tube: bool) -> dict[str, list[Any]]:
             raise ConfigError(f"{where}: unknown {key[:-1]} {bad[0]!r} "
                               f"(choose from {', '.join(allowed)})")
     grid["solvers"] = [resolve(s) for s in grid["solvers"]]
-    _check_worlds(grid, where, tube)
+    count = grid_points(controllers, grid)
+    if count > MAX_GRID_POINTS:
+        raise ConfigError(f"{where}: the grid makes {count} points, more than "
+                          f"{MAX_GRID_POINTS}: sweep it in parts")
+    _check_worlds(grid, where, any(c != "lqr" for c in controllers))
     return grid
+
+
+def grid_points(controllers: list[str], grid: dict[str, list[Any]]) -> int:
+    """How many points :func:`_points` makes of ``grid``, counted without making them.
+
+    Each controller takes the keys it flies: LQR its world's (track, N, K_SS), MPC also
+    the case's and its lead, LMPC the case's, its laps and its safe set's laps; repeated
+    values are one point.
+    """
+    sizes = {key: len(set(values)) for key, values in grid.items()}
+    world = sizes["tracks"] * sizes["horizon"] * sizes["safe_set_points"]
+    case = math.prod(sizes[k] for k in ("constraints", "solvers", "modes", "profiles", "forms"))
+    per = {"lqr": world, "mpc": world * case * sizes["mpc_lead"],
+           "lmpc": world * case * sizes["laps"] * sizes["safe_set_laps"]}
+    return sum(per[c] for c in set(controllers))
 
 
 def _check_worlds(grid: dict[str, list[Any]], where: str, tube: bool) -> None:

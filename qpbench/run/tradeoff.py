@@ -30,7 +30,7 @@ from qpbench.control.receding import ON_FAILURE
 from qpbench.control.scenario import CONSTRAINTS
 from qpbench.errors import ConfigError, UsageError
 from qpbench.run.cases import DEFAULTS, Case
-from qpbench.run.sweep_file import Point
+from qpbench.run.sweep_file import MAX_GRID_POINTS, Point
 from qpbench.solvers import available, backend_class, resolve
 from qpbench.solvers.profiles import (
     BUDGET_UNITS,
@@ -134,6 +134,10 @@ class TradeoffSpec:
         for name in ("solvers", "tolerances", "budgets", "constraints", "forms", "ladders"):
             if not getattr(self, name):
                 raise ConfigError(f"a tradeoff needs at least one of {name}")
+        if self.most_points > MAX_GRID_POINTS:
+            raise ConfigError(f"a tradeoff of these ladders, solvers and forms makes up to "
+                              f"{self.most_points} points, more than {MAX_GRID_POINTS}: fly "
+                              "it in parts (qpbench merge joins them)")
         for t in self.tolerances:
             tolerance_profile(t)
         for b in self.budgets:
@@ -147,6 +151,16 @@ class TradeoffSpec:
                     or getattr(self, name) < 1:
                 raise ConfigError(f"a tradeoff's {name} must be a whole number of at least 1, "
                                   f"got {getattr(self, name)!r}")
+
+    @property
+    def most_points(self) -> int:
+        """The most points :func:`plan_points` makes of it, counted before any is made.
+
+        The LQR lap, a reference per constraint form, then each rung of each solver per QP
+        form and constraint form (as if every solver had both ladders on every form).
+        """
+        rungs = len(self.tolerances) + len(self.budgets)
+        return 1 + len(self.constraints) * (1 + len(self.forms) * len(self.solvers) * rungs)
 
     def as_data(self) -> dict[str, Any]:
         """The spec as JSON values (the results' ``meta.tradeoff.spec``)."""

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from qpbench.errors import ConfigError
+from qpbench.untrusted import open_regular, shown
 from qpbench.world.drone import DroneModel
 from qpbench.world.plant import PLANTS, NonlinearPlant, PlantParameters
 from qpbench.world.values import finite_number
@@ -54,9 +55,9 @@ def load_plant(name: str, model: DroneModel, path: Path | None = None) -> Nonlin
 
 
 def _read(path: Path) -> tuple[str, str]:
-    label = repr(str(path))
+    label = shown(path)
     try:
-        with open(path, "rb") as fh:
+        with open_regular(path) as fh:
             data = fh.read(MAX_PLANT_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"plant file {label}: cannot read: {exc.strerror or exc}") from exc

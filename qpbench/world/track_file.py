@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from qpbench.errors import TrackError
+from qpbench.untrusted import open_regular, shown
 from qpbench.world.drone import POSITION, STATE_BOUND
 from qpbench.world.geometry import closure_gap, tube_reach
 from qpbench.world.track import Segment, Track
@@ -77,21 +78,20 @@ def _read_track_text(name_or_path: str) -> tuple[str, str]:
         ref = resources.files("qpbench.world.tracks") / f"{name_or_path}.toml"
         return ref.read_text(encoding="utf-8"), f"'{name_or_path}'"
     path = Path(name_or_path)
-    if not path.is_file():
-        known = ", ".join(bundled_tracks())
-        raise TrackError(
-            f"track {name_or_path!r}: no such file and no bundled track of that name "
-            f"(bundled: {known})"
-        )
-    label = repr(str(path))
+    label = shown(path)
     try:
-        with open(path, "rb") as fh:
+        with open_regular(path) as fh:
             data = fh.read(MAX_TRACK_BYTES + 1)
-        if len(data) > MAX_TRACK_BYTES:
-            raise TrackError(f"track {label}: larger than {MAX_TRACK_BYTES} bytes")
-        return data.decode("utf-8"), label
-    except OSError as exc:
+    except FileNotFoundError:
+        known = ", ".join(bundled_tracks())
+        raise TrackError(f"track {label}: no such file and no bundled track of that name "
+                         f"(bundled: {known})") from None
+    except OSError as exc:  # a directory, a pipe, a device, no permission
         raise TrackError(f"track {label}: cannot read: {exc.strerror or exc}") from exc
+    if len(data) > MAX_TRACK_BYTES:
+        raise TrackError(f"track {label}: larger than {MAX_TRACK_BYTES} bytes")
+    try:
+        return data.decode("utf-8"), label
     except UnicodeDecodeError:
         raise TrackError(f"track {label}: cannot read: not UTF-8 text") from None
 
