@@ -11,7 +11,8 @@ quotes what it was given. Two rules hold for all of them:
   refused (no check-then-use race).
 - :func:`shown` quotes a path or a piece of user text for a message: a newline, a
   control character, a character that does not print or a byte that is not text is shown
-  escaped, so that every message stays one line whatever its input holds.
+  escaped, so that every message stays one line whatever its input holds. The command
+  line passes each whole message through :func:`escaped` too, for text quoted otherwise.
 """
 
 from __future__ import annotations
@@ -47,7 +48,11 @@ def open_regular(path: str | os.PathLike[str]) -> BinaryIO:
 
     """
     flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
-    fd = os.open(path, flags)
+    try:
+        fd = os.open(path, flags)
+    except ValueError:  # a NUL in the name: no file has it (a file's content may hold one)
+        raise OSError(errno.EINVAL, "no file name holds a NUL character", os.fspath(path)) \
+            from None
     try:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
@@ -68,7 +73,16 @@ def shown(value: object) -> str:
     as its Python escape (``\n``, ``\x1b``, ``\udcff``).
     """
     text = os.fsdecode(value) if isinstance(value, (os.PathLike, bytes)) else str(value)
-    return "'" + "".join(c if c.isprintable() else _escape(c) for c in text) + "'"
+    return f"'{escaped(text)}'"
+
+
+def escaped(text: str) -> str:
+    """``text`` with every character that does not print escaped, as :func:`shown` does.
+
+    The command line passes each message through it, so that a message that quotes its
+    input some other way is one line too.
+    """
+    return "".join(c if c.isprintable() else _escape(c) for c in text)
 
 
 def _escape(char: str) -> str:

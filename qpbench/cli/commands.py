@@ -20,6 +20,7 @@ from qpbench.report.tradeoff import is_tradeoff, write_tradeoff_report
 from qpbench.results.files import load_results
 from qpbench.results.outdir import check_target
 from qpbench.solvers import available, backend_class, known
+from qpbench.untrusted import shown
 from qpbench.world.track_file import load_track
 
 
@@ -132,7 +133,7 @@ def _verdict(result: Comparison, stream: TextIO) -> None:
 def history_trend(args: argparse.Namespace) -> int:
     """``qpbench history DIR...``: a metric's trend, as a table and a figure."""
     if args.out.suffix[1:].lower() not in figures.image_formats():
-        raise UsageError(f"--out '{args.out}': a trend is drawn as "
+        raise UsageError(f"--out {shown(args.out)}: a trend is drawn as "
                          f"{', '.join(figures.image_formats())}; name a file ending in one")
     _output_file(args.out, args.overwrite)
     h = trend.history(args.dirs, args.metric)
@@ -145,14 +146,14 @@ def history_trend(args: argparse.Namespace) -> int:
 def draw_track(args: argparse.Namespace) -> int:
     """``qpbench track FILE``: validate, describe and draw a track."""
     if args.out is not None and args.out.suffix[1:].lower() not in figures.image_formats():
-        raise UsageError(f"--out '{args.out}': a track is drawn as "
+        raise UsageError(f"--out {shown(args.out)}: a track is drawn as "
                          f"{', '.join(figures.image_formats())}; name a file ending in one")
     track = load_track(args.file)
     out = args.out if args.out is not None else Path(f"{file_stem(track.name)}.png")
     _output_file(out, args.overwrite)
     lap_figures.track_3d(track, [], {}, None, out)
     arcs = sum(1 for seg in track.segments if seg.is_arc)
-    print(f"track '{track.name}': {track.length:.2f} m, {len(track.segments)} segments "
+    print(f"track {shown(track.name)}: {track.length:.2f} m, {len(track.segments)} segments "
           f"({arcs} arcs), tube {track.width:g} x {track.height:g} m, closes; drawn in {out}")
     return 0
 

@@ -27,6 +27,7 @@ from qpbench.results.inputs import stored_track_file
 from qpbench.results.outdir import check_fresh, claim
 from qpbench.run.sweep import sweep_command
 from qpbench.solvers import MODES, PROFILES
+from qpbench.untrusted import escaped, shown
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,11 +44,11 @@ def main(argv: list[str] | None = None) -> int:
         with interrupts_raised():
             return _dispatch(args, argv)
     except QPBenchError as exc:
-        print(f"qpbench: error: {exc}", file=sys.stderr)
+        print(f"qpbench: error: {escaped(str(exc))}", file=sys.stderr)
         return 2
     except OSError as exc:  # a file or directory the command writes: full, read-only, gone
-        where = f": '{exc.filename}'" if exc.filename else ""
-        print(f"qpbench: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        where = f": {shown(exc.filename)}" if exc.filename else ""
+        print(f"qpbench: error: {escaped(str(exc.strerror or exc))}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (qpbench.cli.signals)
         return interrupted(exc, args.command)
@@ -121,8 +122,9 @@ def _check_stored_record(record: Path | None, out: Path) -> None:
     again, so only a path inside the run's own directory is taken from it.
     """
     if record is not None and not record.resolve().is_relative_to(out.resolve()):
-        raise UsageError(f"the run in '{out}' records its trace to '{record}', outside its "
-                         "directory: resuming it would write there; run it again instead")
+        raise UsageError(f"the run in {shown(out)} records its trace to {shown(record)}, "
+                         "outside its directory: resuming it would write there; run it again "
+                         "instead")
 
 
 def _other_options(tokens: list[str], out: Path) -> list[str]:
@@ -166,9 +168,9 @@ def _stored_run(out: Path, meta: Any) -> list[str]:
     command = meta.get("command") if isinstance(meta, dict) else None
     if not (isinstance(command, list) and all(isinstance(a, str) for a in command)
             and command[:2] == ["qpbench", "run"]):
-        shown = repr(command[:2] if isinstance(command, list) else command)[:60]
-        raise UsageError(f"'{out}' holds no resumable run: its stored command is not "
-                         f"'qpbench run ...' (it begins {shown})")
+        begins = repr(command[:2] if isinstance(command, list) else command)[:60]
+        raise UsageError(f"{shown(out)} holds no resumable run: its stored command is not "
+                         f"'qpbench run ...' (it begins {begins})")
     return command[1:]
 
 

@@ -21,6 +21,7 @@ from qpbench.run.optimal import (
     optimal_lap,
     save_optimal,
 )
+from qpbench.untrusted import shown
 from qpbench.world.track import Track
 from qpbench.world.track_file import load_track, parse_track
 
@@ -62,7 +63,7 @@ def optimal_command(args: argparse.Namespace, argv: list[str]) -> int:
     save_optimal(out, world, lap, check, reference, ["qpbench", *argv])
     fewest = (f"{lap.unreached} do not reach" if lap.unreached is not None
               else "not shown to be the fewest")
-    print(f"optimal lap of '{track.name}': {lap.lap_time_s:.2f} s ({lap.steps} steps; "
+    print(f"optimal lap of {shown(track.name)}: {lap.lap_time_s:.2f} s ({lap.steps} steps; "
           f"{fewest}), {reference.steps - lap.steps} steps faster than its start")
     print(f"check: model defect {check.defect:.1e}, input excess {check.input_excess:.1e}, "
           f"state excess {check.state_excess:.1e}, outside the tube {check.tube_excess_m:.1e} m")
@@ -84,9 +85,9 @@ def _track(args: argparse.Namespace) -> Track:
     if not isinstance(stored, dict):
         if args.track is not None:
             return load_track(args.track)
-        raise UsageError(f"'{args.run_dir}' does not store its track; give --track")
+        raise UsageError(f"{shown(args.run_dir)} does not store its track; give --track")
     track = parse_track(stored, f"'{args.run_dir}/results.json' (meta.track)")
     if args.track is not None and load_track(args.track).name != track.name:
-        raise UsageError(f"--track '{args.track}' is not the track of the run in "
-                         f"'{args.run_dir}' ('{track.name}')")
+        raise UsageError(f"--track {shown(args.track)} is not the track of the run in "
+                         f"{shown(args.run_dir)} ({shown(track.name)})")
     return track

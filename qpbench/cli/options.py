@@ -9,6 +9,7 @@ from typing import Any
 
 from qpbench.errors import UsageError
 from qpbench.solvers import available, backend_class, resolve
+from qpbench.untrusted import shown
 
 
 def choices(text: str, allowed: tuple[str, ...] | list[str], what: str) -> list[str]:
@@ -18,7 +19,8 @@ def choices(text: str, allowed: tuple[str, ...] | list[str], what: str) -> list[
         raise UsageError(f"--{what} needs at least one value")
     for item in items:
         if item not in allowed:
-            raise UsageError(f"unknown {what[:-1]} '{item}' (choose from {', '.join(allowed)})")
+            raise UsageError(f"unknown {what[:-1]} {shown(item)} "
+                             f"(choose from {', '.join(allowed)})")
     return list(dict.fromkeys(items))
 
 
@@ -29,7 +31,7 @@ def whole_numbers(text: str, what: str, most: int) -> tuple[int, ...]:
         raise UsageError(f"--{what} needs at least one value")
     for item in items:
         if not item.isdigit() or not 1 <= int(item) <= most:
-            raise UsageError(f"--{what}: '{item}' is not a whole number from 1 to {most}")
+            raise UsageError(f"--{what}: {shown(item)} is not a whole number from 1 to {most}")
     return tuple(dict.fromkeys(int(item) for item in items))
 
 
@@ -53,7 +55,7 @@ def _number(text: str) -> float:
     try:
         return float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+        raise argparse.ArgumentTypeError(f"expected a number, got {shown(text)}") from None
 
 
 def positive_float(text: str) -> float:
@@ -78,7 +80,7 @@ def positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {shown(text)}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
@@ -107,7 +109,7 @@ def setting_value(text: str) -> Any:
         except ValueError:
             continue
         if isinstance(value, float) and not math.isfinite(value):
-            raise UsageError(f"--set value must be finite, got '{text}'")
+            raise UsageError(f"--set value must be finite, got {shown(text)}")
         return value
     return text
 
@@ -123,7 +125,7 @@ def settings(pairs: list[str]) -> dict[str, dict[str, Any]]:
         key, sep, value = pair.partition("=")
         solver, dot, name = key.partition(".")
         if not sep or not dot or not solver or not name:
-            raise UsageError(f"--set takes SOLVER.SETTING=VALUE, got '{pair}'")
+            raise UsageError(f"--set takes SOLVER.SETTING=VALUE, got {shown(pair)}")
         out.setdefault(resolve(solver), {})[name] = setting_value(value)
     for solver, values in out.items():
         cls = backend_class(solver)

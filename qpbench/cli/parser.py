@@ -26,6 +26,7 @@ from qpbench.report.history import METRICS
 from qpbench.report.timing_check import DEFAULT_LIMIT as TIMING_LIMIT
 from qpbench.run.cases import DEFAULTS, ON_FAILURE
 from qpbench.solvers import MODES, PROFILES
+from qpbench.untrusted import escaped
 from qpbench.world.sim import LapLimits
 
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "history", "track",
@@ -47,7 +48,7 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         """Print ``qpbench: error: MESSAGE`` and exit with 2 (no usage block)."""
-        self.exit(2, f"qpbench: error: {message} (see '{self.prog} --help')\n")
+        self.exit(2, f"qpbench: error: {escaped(message)} (see '{self.prog} --help')\n")
 
     def parse_args(self, args: Any = None, namespace: Any = None) -> Any:
         """Parse, naming the subcommand whose help lists the options when one is unknown.
@@ -59,11 +60,12 @@ class _Parser(argparse.ArgumentParser):
         where = f"qpbench {argv[0]}" if argv and argv[0] in SUBCOMMANDS else self.prog
         for arg in argv:  # argparse hands '--opt=--' to the option's type as a list
             if arg.startswith("-") and arg.partition("=")[2] == "--":
-                self.exit(2, f"qpbench: error: argument {arg.partition('=')[0]}: expected a "
-                             f"value, got '--' (see '{where} --help')\n")
+                name = escaped(arg.partition("=")[0])
+                self.exit(2, f"qpbench: error: argument {name}: expected a value, got '--' "
+                             f"(see '{where} --help')\n")
         parsed, extra = self.parse_known_args(argv, namespace)
         if extra:
-            self.exit(2, f"qpbench: error: unrecognized arguments: {' '.join(extra)} "
+            self.exit(2, f"qpbench: error: unrecognized arguments: {escaped(' '.join(extra))} "
                          f"(see '{where} --help')\n")
         return parsed
 

@@ -41,6 +41,7 @@ from qpbench.run.isolation import run_isolated, run_parallel
 from qpbench.run.replays import REPLAY_LAPS, REPLAY_REPEATS, ReplayPlan, replay_cases, replay_files
 from qpbench.run.summary import SOLVES_COLUMNS
 from qpbench.solvers import MODES, PROFILES, backend_class
+from qpbench.untrusted import shown
 from qpbench.world.drone import DroneModel
 from qpbench.world.plant import NonlinearPlant
 from qpbench.world.plant_file import load_plant
@@ -138,7 +139,7 @@ def _check_record(args: argparse.Namespace) -> None:
     """Refuse a ``--record`` path the run cannot write, or one of its own files."""
     record = args.record
     if record.resolve().parent == args.out.resolve() and record.name in RUN_FILES:
-        raise UsageError(f"--record '{record}' is a file the run itself writes in --out")
+        raise UsageError(f"--record {shown(record)} is a file the run itself writes in --out")
     resuming = args.resume is not None  # its recorded case may have finished
     check_target(record, "--record", replace=args.overwrite or resuming)
 

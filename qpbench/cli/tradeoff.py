@@ -37,6 +37,7 @@ from qpbench.run.tradeoff import (
 )
 from qpbench.run.tradeoff_merge import merge_tradeoffs
 from qpbench.run.tradeoff_run import Execution, stored_spec, tradeoff_command
+from qpbench.untrusted import shown
 from qpbench.world.track_file import load_track
 
 GRID = ("solvers", "tolerances", "budgets", "ladders", "constraints", "track", "laps", "quick",
@@ -122,9 +123,10 @@ def merge(args: argparse.Namespace, argv: list[str]) -> int:
     seen = [p.resolve() for p in parts]
     twice = next((p for i, p in enumerate(parts) if seen[i] in seen[:i]), None)
     if twice is not None:
-        raise UsageError(f"merge: '{twice}' is given twice")
+        raise UsageError(f"merge: {shown(twice)} is given twice")
     if args.out.resolve() in seen:
-        raise UsageError(f"merge: --out '{args.out}' is one of the parts; name a new directory")
+        raise UsageError(f"merge: --out {shown(args.out)} is one of the parts; name a new "
+                         "directory")
     with claim(args.out):
         check_dir_target(args.out / "figures", "the report's figures directory")
         check_fresh(args.out, args.overwrite, ("solves.csv", "laps.npz"))  # tables or none

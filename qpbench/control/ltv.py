@@ -36,6 +36,7 @@ from formulations.qp import QPUpdate
 from formulations.receding import RecedingQP
 from qpbench.control.receding import StepParameters
 from qpbench.errors import ConfigError
+from qpbench.untrusted import shown
 
 MODELS = ("affine", "ltv")
 """What MPC and LMPC predict with (``--model``): the paper's affine model at every stage,
@@ -120,7 +121,7 @@ def check_model(name: str, plant: object | None) -> None:
 
     """
     if name not in MODELS:
-        raise ConfigError(f"unknown model '{name}' (choose from {', '.join(MODELS)})")
+        raise ConfigError(f"unknown model {shown(name)} (choose from {', '.join(MODELS)})")
     if name == "ltv" and not hasattr(plant, "linearise"):
         raise ConfigError("the ltv model linearises the nonlinear plant's equations: give "
                           "--plant nonlinear")

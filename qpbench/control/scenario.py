@@ -38,6 +38,7 @@ from qpbench.control.safe_set import (
     pick_laps,
 )
 from qpbench.errors import ConfigError
+from qpbench.untrusted import shown
 from qpbench.world.drone import (
     DT,
     INPUT_BOUND,
@@ -110,7 +111,8 @@ class ConstraintForm:
             return cls(name, TrackSlack("exact", RHO_MPC), TrackSlack("exact", RHO_LMPC),
                        TerminalSlack("huber", Q_MU_STEPS * ones, W_MU_LMPC * ones), COST_UNIT,
                        False, SAFE_MARGIN_M)
-        raise ConfigError(f"unknown constraints '{name}' (choose from {', '.join(CONSTRAINTS)})")
+        raise ConfigError(f"unknown constraints {shown(name)} "
+                          f"(choose from {', '.join(CONSTRAINTS)})")
 
     def check_track(self, track: Track) -> None:
         """The form's tube, ``margin`` inside the track's, must be left on both axes.
@@ -127,7 +129,7 @@ class ConstraintForm:
         if self.margin > 0 and narrowest <= 2 * self.margin:
             raise ConfigError(
                 f"the {self.name} constraints keep the drone {self.margin:g} m inside the "
-                f"tube, and track '{track.name}' is {narrowest:g} m "
+                f"tube, and track {shown(track.name)} is {narrowest:g} m "
                 f"{'wide' if track.width <= track.height else 'high'}: it leaves no tube "
                 f"(a track over {2 * self.margin:g} m wide and high, or --constraints paper)")
 
@@ -135,7 +137,7 @@ class ConstraintForm:
 def check_lead(lead: float, track: Track, what: str) -> None:
     """MPC's target ``lead`` must lie within one lap of ``track`` (``what`` names the lead)."""
     if lead > track.length:
-        raise ConfigError(f"{what} {lead:g} m is longer than track '{track.name}' "
+        raise ConfigError(f"{what} {lead:g} m is longer than track {shown(track.name)} "
                           f"({track.length:.4g} m): the target would lap it")
 
 

@@ -42,6 +42,7 @@ from qpbench.results.files import metadata
 from qpbench.results.outdir import Claim, claim
 from qpbench.solvers import SolveResult, Status, backend_class, make_backend
 from qpbench.solvers.forms import replay_form, with_form
+from qpbench.untrusted import shown
 
 REFERENCE_SOLVERS = ("piqp", "clarabel")
 REPLAY_FILES = ("replay.json", "replay.csv")
@@ -211,7 +212,7 @@ def _claim(out: Path, overwrite: bool, stem: str = "replay") -> Claim:
     old = [name for name in (f"{stem}.json", f"{stem}.csv") if (out / name).exists()]
     if old and not overwrite:
         held.release()
-        raise ResultsError(f"'{out}' already holds a replay ({', '.join(old)}): --overwrite "
+        raise ResultsError(f"{shown(out)} already holds a replay ({', '.join(old)}): --overwrite "
                            "replaces it, or choose another --out")
     return held
 

@@ -39,6 +39,7 @@ from qpbench.measure.trace_check import KEYS, check_trace
 from qpbench.results.files import atomic_write
 from qpbench.results.readers import Unreadable, one_line, read_npz, why
 from qpbench.results.schema import SchemaError
+from qpbench.untrusted import shown
 
 FORMAT = "qpbench-trace"
 VERSION = 1
@@ -180,20 +181,21 @@ def load_trace(path: Path) -> Trace:
     try:
         arrays = read_npz(path)
     except FileNotFoundError:
-        raise TraceError(f"no such trace file: '{path}'") from None
+        raise TraceError(f"no such trace file: {shown(path)}") from None
     except (OSError, Unreadable) as exc:
-        raise TraceError(f"'{path}' is not a readable trace file ({why(exc)})") from exc
+        raise TraceError(f"{shown(path)} is not a readable trace file ({why(exc)})") from exc
     meta = _meta(arrays.pop("meta", None), path)
     missing = [key for key in KEYS if key not in arrays]
     if missing:
-        raise TraceError(f"trace '{path}' lacks {', '.join(missing)}")
+        raise TraceError(f"trace {shown(path)} lacks {', '.join(missing)}")
     steps = meta.get("steps")
     if not isinstance(steps, int) or steps < 1 or len(arrays["A_vals"]) != steps:
-        raise TraceError(f"trace '{path}' is truncated: its step count does not match its data")
+        raise TraceError(f"trace {shown(path)} is truncated: its step count does not match "
+                         "its data")
     try:
         check_trace(meta, arrays)
     except SchemaError as exc:
-        raise TraceError(f"trace '{path}' is damaged: {exc}") from exc
+        raise TraceError(f"trace {shown(path)} is damaged: {exc}") from exc
     trace = Trace(meta, arrays)
     _check_split(trace, path)
     return trace
@@ -203,17 +205,17 @@ def load_trace(path: Path) -> Trace:
 def _meta(stored: np.ndarray | None, path: Path) -> dict[str, Any]:
     """The trace's metadata: a JSON object in a text array, of this format and version."""
     if stored is None or stored.dtype.kind != "U" or stored.ndim != 0:
-        raise TraceError(f"'{path}' is not a qpbench trace (no metadata)")
+        raise TraceError(f"{shown(path)} is not a qpbench trace (no metadata)")
     try:
         meta = json.loads(str(stored), parse_constant=_no_constant)
     except (ValueError, RecursionError):  # not JSON, NaN, an integer of too many digits
-        raise TraceError(f"'{path}' is not a qpbench trace (its metadata is not JSON)") \
+        raise TraceError(f"{shown(path)} is not a qpbench trace (its metadata is not JSON)") \
             from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise TraceError(f"'{path}' is not a qpbench trace")
+        raise TraceError(f"{shown(path)} is not a qpbench trace")
     if meta.get("version") != VERSION:
         version = repr(meta.get("version"))[:20]
-        raise TraceError(f"trace '{path}' has format version {version}; "
+        raise TraceError(f"trace {shown(path)} has format version {version}; "
                          f"this qpbench reads version {VERSION}")
     return meta
 
@@ -230,10 +232,10 @@ def _check_split(trace: Trace, path: Path) -> None:
     try:
         split = Split(qp)
     except ValueError as exc:  # Split states the rule a layout's row kinds break
-        raise TraceError(f"trace '{path}' is damaged: {exc}") from exc
+        raise TraceError(f"trace {shown(path)} is damaged: {exc}") from exc
     fixed = np.isin(qp.A.indices, split.box_rows)
     if fixed[trace.arrays["A_changing"]].any():
-        raise TraceError(f"trace '{path}' is damaged: it changes entries of 'bounds' rows")
+        raise TraceError(f"trace {shown(path)} is damaged: it changes entries of 'bounds' rows")
 
 
 def export_qp(trace: Trace, step: int, path: Path) -> None:
@@ -273,16 +275,16 @@ def load_qp(path: Path) -> Any:
     try:
         a = read_npz(path)
     except (OSError, Unreadable) as exc:
-        raise TraceError(f"'{path}' is not an exported QP ({why(exc)})") from exc
+        raise TraceError(f"{shown(path)} is not an exported QP ({why(exc)})") from exc
     missing = [k for k in (*_QP_VECTORS, *(f"{m}_{p}" for m in "PGA" for p in _CSC)) if k not in a]
     if missing:
-        raise TraceError(f"'{path}' is not an exported QP (it lacks {', '.join(missing)})")
+        raise TraceError(f"{shown(path)} is not an exported QP (it lacks {', '.join(missing)})")
     P, G, A = (_csc(a, name, path) for name in "PGA")
     n = P.shape[1]
     sizes = {"q": n, "h": G.shape[0], "b": A.shape[0], "lb": n, "ub": n}
     if P.shape[0] != n or G.shape[1] != n or A.shape[1] != n or any(
             a[key].shape != (size,) or a[key].dtype.kind != "f" for key, size in sizes.items()):
-        raise TraceError(f"'{path}' is not an exported QP (its shapes do not fit together)")
+        raise TraceError(f"{shown(path)} is not an exported QP (its shapes do not fit together)")
     return qpsolvers.Problem(P, a["q"], G, a["h"], A, a["b"], a["lb"], a["ub"])
 
 
@@ -301,6 +303,6 @@ def _csc(a: dict[str, np.ndarray], name: str, path: Path) -> sp.csc_matrix:
                                shape=(int(shape[0]), int(shape[1])))
         matrix.check_format(full_check=True)
     except (ValueError, TypeError, OverflowError) as exc:  # scipy's own checks of a pattern
-        raise TraceError(f"'{path}' is not an exported QP ({name}: {one_line(exc)})") \
+        raise TraceError(f"{shown(path)} is not an exported QP ({name}: {one_line(exc)})") \
             from exc
     return matrix

@@ -42,6 +42,7 @@ from qpbench.report.timing_check import (
     other_machine,
 )
 from qpbench.results.laps import last_lap_time
+from qpbench.untrusted import shown
 
 
 @dataclass(frozen=True)
@@ -125,8 +126,8 @@ def same_experiment(base: dict[str, Any], new: dict[str, Any]) -> None:
     if isinstance(base_track, dict) and isinstance(new_track, dict) and base_track != new_track:
         names = str(base_track.get("name", "?")), str(new_track.get("name", "?"))
         same = " (of one name, other geometry)" if names[0] == names[1] else ""
-        raise ConfigError(f"BASE and NEW flew different tracks, '{names[0]}' and "
-                          f"'{names[1]}'{same}: compare judges two runs of one experiment")
+        raise ConfigError(f"BASE and NEW flew different tracks, {shown(names[0])} and "
+                          f"{shown(names[1])}{same}: compare judges two runs of one experiment")
     base_world, new_world = base.get("world"), new.get("world")
     if isinstance(base_world, dict) and isinstance(new_world, dict):
         for key in sorted(set(base_world) & set(new_world), key=str):

@@ -24,6 +24,7 @@ from qpbench.report.choice import call_ms
 from qpbench.report.timing_check import find_timing, load_timing, normalised
 from qpbench.results.files import atomic_write, load_results
 from qpbench.results.laps import last_lap_time
+from qpbench.untrusted import shown
 
 
 def _calls(key: str) -> Callable[[dict[str, Any]], float | None]:
@@ -86,7 +87,7 @@ def _values(path: Path, metric: str) -> tuple[str, dict[str, float | None]]:
         return _label(path, doc), {c["id"]: read(c) for c in doc["cases"]}
     timing = find_timing(path)
     if timing is None:
-        raise ResultsError(f"'{path}' has no timing.json (metric normalised-call needs one: "
+        raise ResultsError(f"{shown(path)} has no timing.json (metric normalised-call needs one: "
                            "python benchmarks/timing.py --out DIR)")
     return _label(path, doc), {k: v for k, (v, _) in normalised(load_timing(timing)).items()}
 
@@ -94,7 +95,7 @@ def _values(path: Path, metric: str) -> tuple[str, dict[str, float | None]]:
 def history(paths: list[Path], metric: str) -> History:
     """``metric`` over the runs ``paths``, in their order."""
     if metric not in METRICS:
-        raise ConfigError(f"unknown metric '{metric}': one of {', '.join(METRICS)}")
+        raise ConfigError(f"unknown metric {shown(metric)}: one of {', '.join(METRICS)}")
     if not paths:
         raise ConfigError("history needs at least one results directory")
     runs, per_run = [], []

@@ -19,6 +19,7 @@ from qpbench.errors import ResultsError
 from qpbench.measure.replay_summary import REPLAY_FORMAT, REPLAY_VERSION
 from qpbench.results.readers import Unreadable, read_csv, read_json, read_npz, why
 from qpbench.results.schema import Anything, Bool, ListOf, MapOf, Num, Obj, SchemaError, Str, check
+from qpbench.untrusted import shown
 
 LAP_KEYS = ("position", "s", "e_l", "e_n", "speed")
 """The per-step traces of a lap that the figures draw."""
@@ -73,7 +74,7 @@ def read_traces(path: Path) -> dict[str, np.ndarray]:
     try:
         return read_npz(path)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot read the lap traces '{path}': {why(exc)}") from exc
+        raise ResultsError(f"cannot read the lap traces {shown(path)}: {why(exc)}") from exc
 
 
 def lap_traces(traces: dict[str, np.ndarray], case: str, lap: int,
@@ -83,17 +84,17 @@ def lap_traces(traces: dict[str, np.ndarray], case: str, lap: int,
     found = {k[len(prefix):]: v for k, v in traces.items() if k.startswith(prefix)}
     missing = [key for key in LAP_KEYS if key not in found]
     if missing:
-        raise ResultsError(f"'{path}' lacks {', '.join(missing)} of lap {lap} of {case!r}")
+        raise ResultsError(f"{shown(path)} lacks {', '.join(missing)} of lap {lap} of {case!r}")
     for key in LAP_KEYS:
         if found[key].dtype.kind not in "iuf" or not np.isfinite(found[key]).all():
-            raise ResultsError(f"'{path}': {key} of lap {lap} of {case!r} must hold finite "
+            raise ResultsError(f"{shown(path)}: {key} of lap {lap} of {case!r} must hold finite "
                                "numbers")
     steps = found["s"].shape[0] if found["s"].ndim == 1 else -1
     shapes = {"position": (steps, 3), "s": (steps,), "e_l": (steps,), "e_n": (steps,),
               "speed": (steps - 1,)}
     bad = next((key for key, shape in shapes.items() if found[key].shape != shape), None)
     if steps < 1 or bad is not None:
-        raise ResultsError(f"'{path}': the traces of lap {lap} of {case!r} do not fit "
+        raise ResultsError(f"{shown(path)}: the traces of lap {lap} of {case!r} do not fit "
                            f"together ({bad or 's'} has the shape {found[bad or 's'].shape})")
     return {key: found[key].astype(float) for key in LAP_KEYS}
 
@@ -132,24 +133,24 @@ def _solve_rows(path: Path) -> Iterator[tuple[str, list[float]]]:
         header = next(rows, [])
         missing = [c for c in SOLVE_COLUMNS if c not in header]
         if missing:
-            raise ResultsError(f"'{path}' lacks the column(s) {', '.join(missing)}")
+            raise ResultsError(f"{shown(path)} lacks the column(s) {', '.join(missing)}")
         where = [header.index(c) for c in SOLVE_COLUMNS]
         where += [header.index(c) if c in header else -1 for c in EXTRA_COLUMNS]
         for number, row in enumerate(rows, start=2):
             if len(row) != len(header):
-                raise ResultsError(f"'{path}': row {number} has {len(row)} fields, not "
+                raise ResultsError(f"{shown(path)}: row {number} has {len(row)} fields, not "
                                    f"{len(header)} (cut short?)")
             case, *numbers = (row[i] if i >= 0 else "nan" for i in where)
             yield case, _floats(numbers, path, number)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot read '{path}': {why(exc)}") from exc
+        raise ResultsError(f"cannot read {shown(path)}: {why(exc)}") from exc
 
 
 def _floats(texts: list[str], path: Path, number: int) -> list[float]:
     try:
         return [float(text) for text in texts]
     except ValueError:
-        raise ResultsError(f"'{path}': row {number} holds {texts} where numbers belong") \
+        raise ResultsError(f"{shown(path)}: row {number} holds {texts} where numbers belong") \
             from None
 
 
@@ -160,10 +161,11 @@ def read_replay(path: Path) -> dict[str, Any] | None:
     try:
         doc = read_json(path, allow_nan=True)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot read '{path}': {why(exc)}") from exc
+        raise ResultsError(f"cannot read {shown(path)}: {why(exc)}") from exc
     if not isinstance(doc, dict) or doc.get("format") != REPLAY_FORMAT \
             or doc.get("version") != REPLAY_VERSION:
-        raise ResultsError(f"'{path}' is not a qpbench replay file of version {REPLAY_VERSION}")
+        raise ResultsError(f"{shown(path)} is not a qpbench replay file of version "
+                           f"{REPLAY_VERSION}")
     try:
         check(doc, REPLAY, "replay")
         for i, entry in enumerate(doc["entries"]):
@@ -175,5 +177,5 @@ def read_replay(path: Path) -> dict[str, Any] | None:
                 raise SchemaError(f"the profile of {label!r} has {len(share)} points for "
                                   f"{len(profile['tau'])} values of tau")
     except SchemaError as exc:
-        raise ResultsError(f"'{path}' is damaged: {exc}") from exc
+        raise ResultsError(f"{shown(path)} is damaged: {exc}") from exc
     return doc

@@ -35,6 +35,7 @@ from qpbench.report.vehicle import vehicle_section
 from qpbench.report.yardstick import read_yardstick, yardstick_section
 from qpbench.results.files import atomic_write, load_results
 from qpbench.results.laps import finished_times, lap_time, last_lap_time
+from qpbench.untrusted import shown as quoted
 from qpbench.world.drone import DT
 from qpbench.world.track import Track
 from qpbench.world.track_file import load_track, parse_track
@@ -63,7 +64,7 @@ def write_report(out: Path) -> Path:
     try:
         fig_dir.mkdir(exist_ok=True)
     except OSError as exc:
-        raise ResultsError(f"cannot create '{fig_dir}': {exc.strerror or exc}") from exc
+        raise ResultsError(f"cannot create {quoted(fig_dir)}: {exc.strerror or exc}") from exc
     drawn = _figures(track, cases, shown, tables, replays, fig_dir,
                      optimal["lap_time_s"] if optimal else None)
     drawn.update(growth_figures(cases, meta, fig_dir))
@@ -90,9 +91,10 @@ def _solves_file(out: Path) -> Path:
 def _track(meta: dict[str, Any], cases: list[dict[str, Any]], out: Path) -> Track:
     """The run's track: as stored in its metadata, else the first case's by name."""
     if "track" in meta:
-        return parse_track(meta["track"], f"'{out / 'results.json'}' (meta.track)", flown=False)
+        return parse_track(meta["track"], f"{quoted(out / 'results.json')} (meta.track)",
+                           flown=False)
     if not cases:
-        raise ResultsError(f"'{out / 'results.json'}' names no track: no case, no meta.track")
+        raise ResultsError(f"{quoted(out / 'results.json')} names no track: no case, no meta.track")
     return load_track(cases[0]["track"])
 
 

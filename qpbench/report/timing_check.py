@@ -31,6 +31,7 @@ from typing import Any
 
 from qpbench.errors import ResultsError
 from qpbench.results.readers import Unreadable, read_json
+from qpbench.untrusted import shown
 
 TIMING_FILE = "timing.json"
 TIMING_FORMAT, TIMING_VERSION = "qpbench-timing", 1
@@ -83,11 +84,11 @@ def load_timing(path: Path) -> dict[str, Any]:
     try:
         doc = read_json(path)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"timing '{path}' is unreadable: {exc}") from exc
+        raise ResultsError(f"timing {shown(path)} is unreadable: {exc}") from exc
     if not isinstance(doc, dict) or doc.get("format") != TIMING_FORMAT:
-        raise ResultsError(f"'{path}' is not a qpbench timing file")
+        raise ResultsError(f"{shown(path)} is not a qpbench timing file")
     if doc.get("version") != TIMING_VERSION:
-        raise ResultsError(f"timing '{path}' has format version {str(doc.get('version'))[:20]}"
+        raise ResultsError(f"timing {shown(path)} has format version {str(doc.get('version'))[:20]}"
                            f"; this qpbench reads version {TIMING_VERSION}")
     entries = doc.get("entries")
     calibration = doc.get("calibration")
@@ -95,7 +96,7 @@ def load_timing(path: Path) -> dict[str, Any]:
             and _positive(calibration.get("best_ms"))
             and all(isinstance(e, dict) and isinstance(e.get("id"), str)
                     and _positive(e.get("best_ms")) for e in entries)):
-        raise ResultsError(f"timing '{path}' is damaged: it needs a calibration and entries "
+        raise ResultsError(f"timing {shown(path)} is damaged: it needs a calibration and entries "
                            "with an id and a positive best_ms")
     return doc
 

@@ -27,6 +27,7 @@ from qpbench.report.tradeoff_answers import (
 from qpbench.report.tradeoff_points import ms_text, points_table, rung_text
 from qpbench.results.files import atomic_write, load_results
 from qpbench.results.schema import Bool, ListOf, MapOf, Num, Obj, SchemaError, Str, check
+from qpbench.untrusted import shown
 
 _WHOLE = Num(whole=True, minimum=1)
 _POINTS = Num(whole=True, minimum=0)
@@ -57,14 +58,14 @@ def write_tradeoff_report(out: Path) -> Path:
     """Write ``out/report.md`` and its figures from the tradeoff's results in ``out``."""
     doc = load_results(out)
     if "tradeoff" not in doc["meta"]:
-        raise ResultsError(f"'{out}' holds no tradeoff's results")
+        raise ResultsError(f"{shown(out)} holds no tradeoff's results")
     try:
         check(doc["meta"]["tradeoff"], TRADEOFF, "meta.tradeoff")
         for number, case in enumerate(doc["cases"]):
             if isinstance(case.get("params"), dict) and "axis" in case["params"]:
                 check(case["params"], POINT, f"cases[{number}].params")
     except SchemaError as exc:
-        raise ResultsError(f"'{out / 'results.json'}' is damaged: {exc}") from exc
+        raise ResultsError(f"{shown(out / 'results.json')} is damaged: {exc}") from exc
     gs = groups(doc)
     units = doc["meta"]["tradeoff"].get("budget_units", {})
     across = "across_machines" in doc["meta"]["tradeoff"]

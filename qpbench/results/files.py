@@ -27,6 +27,7 @@ from qpbench.errors import ResultsError
 from qpbench.results.provenance import DEFINITIONS, source_commit
 from qpbench.results.readers import Unreadable, one_line, read_csv, read_json, read_npz, why
 from qpbench.results.schema import RESULTS, SchemaError, check
+from qpbench.untrusted import shown
 
 FORMAT = "qpbench-results"
 VERSION = 1
@@ -53,7 +54,7 @@ def atomic_write(path: Path, data: bytes) -> None:
         with contextlib.suppress(OSError):
             tmp.unlink()
         if isinstance(exc, OSError):
-            raise ResultsError(f"cannot write '{path}': {exc.strerror or one_line(exc)}") \
+            raise ResultsError(f"cannot write {shown(path)}: {exc.strerror or one_line(exc)}") \
                 from exc
         raise
 
@@ -95,7 +96,7 @@ class ResultsWriter:
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise ResultsError(f"cannot create output directory '{out}': {exc}") from exc
+            raise ResultsError(f"cannot create output directory {shown(out)}: {exc}") from exc
         self.out = out
         self.meta = meta
         self.cases: list[dict[str, Any]] = []
@@ -109,7 +110,7 @@ class ResultsWriter:
         """A writer that goes on with the run in ``out``, keeping every finished case."""
         doc = load_results(out)
         writer = cls(out, doc["meta"], columns)
-        rows, traces = read_tables(out, columns, f"cannot resume '{out}'")
+        rows, traces = read_tables(out, columns, f"cannot resume {shown(out)}")
         kept = {c["id"] for c in doc["cases"]}
         writer.cases = list(doc["cases"])
         csv.writer(writer._csv).writerows(r for r in rows if r and r[0] in kept)
@@ -197,20 +198,20 @@ def load_results(path: Path) -> dict[str, Any]:
     try:
         doc = read_json(path)
     except OSError as exc:
-        raise ResultsError(f"cannot read results '{path}': {exc.strerror or exc}") from exc
+        raise ResultsError(f"cannot read results {shown(path)}: {exc.strerror or exc}") from exc
     except Unreadable as exc:
-        raise ResultsError(f"results '{path}' is unreadable: {exc}") from exc
+        raise ResultsError(f"results {shown(path)} is unreadable: {exc}") from exc
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise ResultsError(f"'{path}' is not a qpbench results file")
+        raise ResultsError(f"{shown(path)} is not a qpbench results file")
     if doc.get("version") != VERSION:
         raise ResultsError(
-            f"results '{path}' has format version {_version(doc.get('version'))}; "
+            f"results {shown(path)} has format version {_version(doc.get('version'))}; "
             f"this qpbench reads version {VERSION}"
         )
     try:
         check(doc, RESULTS, "results")
     except SchemaError as exc:
-        raise ResultsError(f"'{path}' is damaged: {exc}") from exc
+        raise ResultsError(f"{shown(path)} is damaged: {exc}") from exc
     return doc
 
 

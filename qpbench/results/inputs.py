@@ -16,6 +16,7 @@ import json
 from typing import Any
 
 from qpbench.errors import ResultsError
+from qpbench.untrusted import shown
 
 
 def track_digest(data: dict[str, Any]) -> str:
@@ -47,7 +48,7 @@ def check_unchanged(meta: dict[str, Any], track: dict[str, Any], versions: dict[
     ``meta`` is the stored run's metadata; ``track``, ``versions`` and ``qpbench_version``
     are what a resumed run would fly with now; ``where`` names the run's directory.
     """
-    head = f"cannot resume '{where}':"
+    head = f"cannot resume {shown(where)}:"
     stored = _mapping(meta.get("inputs"))
     was = stored.get("track_sha256") or _digest_of(meta.get("track"))
     now = track_digest(track)

@@ -21,6 +21,7 @@ import numpy as np
 from qpbench.errors import ResultsError
 from qpbench.results.files import atomic_write
 from qpbench.results.readers import Unreadable, read_npz, why
+from qpbench.untrusted import shown
 
 FORMAT = "qpbench-optimal"
 VERSION = 1
@@ -47,7 +48,7 @@ def read_optimal(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     try:
         found = read_npz(path)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot read the optimal lap '{path}': {why(exc)}") from exc
+        raise ResultsError(f"cannot read the optimal lap {shown(path)}: {why(exc)}") from exc
     meta = _meta(found, path)
     steps = meta["steps"]
     shapes = {"position": (steps + 1, 3), "s": (steps + 1,), "e_l": (steps + 1,),
@@ -56,7 +57,7 @@ def read_optimal(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         value = found.get(key)
         if value is None or value.shape != shape or value.dtype.kind != "f" \
                 or not np.isfinite(value).all():
-            raise ResultsError(f"'{path}': {key} must be finite numbers of shape {shape} "
+            raise ResultsError(f"{shown(path)}: {key} must be finite numbers of shape {shape} "
                                f"(a lap of {steps} steps)")
     return meta, {key: found[key] for key in shapes}
 
@@ -67,16 +68,16 @@ def _meta(found: dict[str, np.ndarray], path: Path) -> dict[str, Any]:
     try:
         meta = json.loads(str(raw[()])) if raw is not None and raw.dtype.kind == "U" else None
     except (ValueError, IndexError) as exc:
-        raise ResultsError(f"'{path}': its meta is not JSON ({exc})") from exc
+        raise ResultsError(f"{shown(path)}: its meta is not JSON ({exc})") from exc
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise ResultsError(f"'{path}' is not a qpbench optimal lap (no meta of format "
+        raise ResultsError(f"{shown(path)} is not a qpbench optimal lap (no meta of format "
                            f"'{FORMAT}')")
     if meta.get("version") != VERSION:
-        raise ResultsError(f"'{path}' is version {meta.get('version')!r} of {FORMAT}; this "
+        raise ResultsError(f"{shown(path)} is version {meta.get('version')!r} of {FORMAT}; this "
                            f"qpbench reads version {VERSION}")
     steps, time_s = meta.get("steps"), meta.get("lap_time_s")
     if not (isinstance(steps, int) and not isinstance(steps, bool) and steps >= 1
             and isinstance(time_s, (int, float)) and math.isfinite(time_s) and time_s > 0):
-        raise ResultsError(f"'{path}': steps must be a whole number >= 1 and lap_time_s a "
+        raise ResultsError(f"{shown(path)}: steps must be a whole number >= 1 and lap_time_s a "
                            f"positive number, got {steps!r} and {time_s!r}")
     return meta

@@ -21,6 +21,7 @@ from pathlib import Path
 from types import TracebackType
 
 from qpbench.errors import ResultsError
+from qpbench.untrusted import escaped, shown
 
 LOCK_NAME = ".qpbench.lock"
 """The lock file in a claimed directory (it holds the holder's process id)."""
@@ -38,17 +39,17 @@ def probe_writable(directory: Path, what: str) -> None:
         with tempfile.NamedTemporaryFile(dir=directory, prefix=".qpbench-probe-"):
             pass
     except OSError as exc:
-        raise ResultsError(f"cannot write in {what} '{directory}': {_reason(exc)}") from exc
+        raise ResultsError(f"cannot write in {what} {shown(directory)}: {_reason(exc)}") from exc
 
 
 def make_dir(out: Path, what: str = "--out") -> None:
     """Make ``out`` (and its parents) unless it exists; one-line errors otherwise."""
     if out.exists() and not out.is_dir():
-        raise ResultsError(f"{what} '{out}' exists and is not a directory")
+        raise ResultsError(f"{what} {shown(out)} exists and is not a directory")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ResultsError(f"cannot create {what} '{out}': {_reason(exc)}") from exc
+        raise ResultsError(f"cannot create {what} {shown(out)}: {_reason(exc)}") from exc
 
 
 class Claim:
@@ -118,13 +119,13 @@ def claim(out: Path, what: str = "--out") -> Claim:
         except OSError:
             holder = _holder(fd)
             os.close(fd)  # held by another: the directory existed, nothing to remove
-            raise ResultsError(f"{what} '{out}' is in use by another qpbench command{holder}: "
+            raise ResultsError(f"{what} {shown(out)} is in use by another qpbench command{holder}: "
                                "wait for it to end, or choose another directory") from None
         if _is_current(fd, out / LOCK_NAME):
             _write_pid(fd)
             return Claim(out, fd, created)
         os.close(fd)  # its holder removed it as it finished: lock the new one
-    raise ResultsError(f"{what} '{out}': its lock file keeps changing; is another qpbench "
+    raise ResultsError(f"{what} {shown(out)}: its lock file keeps changing; is another qpbench "
                        "starting and ending there?")
 
 
@@ -132,7 +133,7 @@ def _open_lock(path: Path, what: str) -> int:
     try:
         return os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as exc:
-        raise ResultsError(f"cannot write in {what} '{path.parent}': {_reason(exc)}") from exc
+        raise ResultsError(f"cannot write in {what} {shown(path.parent)}: {_reason(exc)}") from exc
 
 
 def _is_current(fd: int, path: Path) -> bool:
@@ -182,19 +183,19 @@ def check_target(path: Path, what: str, replace: bool) -> None:
     try:
         _check_target(path, what, replace)
     except OSError as exc:  # a name too long, a directory that cannot be read, ...
-        raise ResultsError(f"cannot write {what} '{path}': {_reason(exc)}") from exc
+        raise ResultsError(f"cannot write {what} {shown(path)}: {_reason(exc)}") from exc
 
 
 def _check_target(path: Path, what: str, replace: bool) -> None:
     parent = path.parent
     if path.is_dir():
-        raise ResultsError(f"{what} '{path}' is a directory")
+        raise ResultsError(f"{what} {shown(path)} is a directory")
     if not parent.is_dir():
         state = "is not a directory" if parent.exists() else "does not exist"
-        raise ResultsError(f"the directory of {what} '{path}' {state}")
+        raise ResultsError(f"the directory of {what} {shown(path)} {state}")
     if path.exists():
         if not replace:
-            raise ResultsError(f"{what} '{path}' exists: --overwrite replaces it")
+            raise ResultsError(f"{what} {shown(path)} exists: --overwrite replaces it")
         probe_writable(parent, f"{what}'s directory")  # replaced through a new file
         return
     with open(path, "xb"):  # the name itself, in that directory
@@ -205,7 +206,7 @@ def _check_target(path: Path, what: str, replace: bool) -> None:
 def check_dir_target(path: Path, what: str) -> None:
     """Raise :class:`ResultsError` when the directory ``path``, if it exists, cannot be written."""
     if path.exists() and not path.is_dir():
-        raise ResultsError(f"{what} '{path}' exists and is not a directory")
+        raise ResultsError(f"{what} {shown(path)} exists and is not a directory")
     if path.exists():
         probe_writable(path, what)
 
@@ -220,13 +221,14 @@ def check_fresh(out: Path, overwrite: bool, stale: tuple[str, ...]) -> None:
     """
     if (out / "results.json").exists():
         if not overwrite:
-            raise ResultsError(f"'{out}' already holds a run's results: --resume {out} "
+            raise ResultsError(f"{shown(out)} already holds a run's results: --resume "
+                               f"{shown(out)} "
                                "finishes it, --overwrite replaces it")
         for name in stale:
             (out / name).unlink(missing_ok=True)
         return
     others = sorted(e.name for e in out.iterdir() if e.name != LOCK_NAME)
     if others and not overwrite:
-        shown = ", ".join(others[:3]) + (", ..." if len(others) > 3 else "")
-        raise ResultsError(f"'{out}' is not empty ({shown}) and holds no qpbench results: "
+        listed = ", ".join(escaped(n) for n in others[:3]) + (", ..." if len(others) > 3 else "")
+        raise ResultsError(f"{shown(out)} is not empty ({listed}) and holds no qpbench results: "
                            "choose an empty or new --out, or --overwrite to write there anyway")

@@ -17,6 +17,7 @@ from qpbench.control.scenario import HORIZON, SAFE_SET_POINTS
 from qpbench.errors import ConfigError, QPBenchError
 from qpbench.solvers import backend_class
 from qpbench.solvers.guard import SOLVE_LIMIT_S
+from qpbench.untrusted import shown
 from qpbench.world.sim import LapLimits
 
 CONTROLLERS = ("lqr", "mpc", "lmpc")
@@ -142,7 +143,7 @@ class RunOptions:
             raise ConfigError(f"unknown on-failure choice '{self.on_failure}' (choose from "
                               f"{', '.join(ON_FAILURE)})")
         if self.safe_set_from not in SAFE_SET_FROM:
-            raise ConfigError(f"unknown safe-set rule '{self.safe_set_from}' (choose from "
+            raise ConfigError(f"unknown safe-set rule {shown(self.safe_set_from)} (choose from "
                               f"{', '.join(SAFE_SET_FROM)})")
 
 

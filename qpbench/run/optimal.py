@@ -35,6 +35,7 @@ from qpbench.results.optimal_file import write_optimal
 from qpbench.results.readers import Unreadable, read_npz, why
 from qpbench.run.cases import Case, RunOptions
 from qpbench.run.flight import fly_case
+from qpbench.untrusted import shown
 from qpbench.world.drone import DT, N_STATES, POSITION, VELOCITY, DroneModel
 
 log = logging.getLogger(__name__)
@@ -56,18 +57,18 @@ def best_lmpc_lap(run_dir: Path, world: World) -> Reference:
     laps = [(lap["lap_time_s"], case["id"], lap["lap"]) for case in doc["cases"]
             if case["controller"] == "lmpc" for lap in case["laps"] if lap.get("completed", True)]
     if not laps:
-        raise ResultsError(f"'{run_dir}' holds no completed LMPC lap to start from")
+        raise ResultsError(f"{shown(run_dir)} holds no completed LMPC lap to start from")
     _, case_id, number = min(laps)
     path = run_dir / "laps.npz"
     try:
         traces = read_npz(path)
     except (OSError, Unreadable) as exc:
-        raise ResultsError(f"cannot read the lap traces '{path}': {why(exc)}") from exc
+        raise ResultsError(f"cannot read the lap traces {shown(path)}: {why(exc)}") from exc
     prefix = f"{case_id}/lap{number}"
     position, s = traces.get(f"{prefix}/position"), traces.get(f"{prefix}/s")
     if position is None or s is None or position.ndim != 2 or position.shape[1] != 3 \
             or s.shape != (len(position),) or len(s) < 2:
-        raise ResultsError(f"'{path}' lacks the positions of lap {number} of {case_id!r}")
+        raise ResultsError(f"{shown(path)} lacks the positions of lap {number} of {case_id!r}")
     unwrapped = np.unwrap(s, period=world.waypoints.length)
     return _from_positions(position, unwrapped - unwrapped[0], world.model,
                            f"{run_dir}: {case_id} lap {number}")

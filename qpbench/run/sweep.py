@@ -33,6 +33,7 @@ from qpbench.run.isolation import run_isolated, worker_pool
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun, solve_summary
 from qpbench.run.sweep_file import Point, load_sweep
 from qpbench.run.wire import WorkerFailure, decode_run, encode_failure, encode_run
+from qpbench.untrusted import shown
 from qpbench.world.track_file import load_track
 
 
@@ -163,7 +164,7 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
     solvers = sorted({p.case.solver for p in points if p.case.solver})
     versions = {name: backend_class(name).version() for name in solvers}
     if (out / "results.json").exists() and not overwrite:
-        raise ConfigError(f"'{out}' already holds a run's results: --overwrite replaces it")
+        raise ConfigError(f"{shown(out)} already holds a run's results: --overwrite replaces it")
     where = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local worker(s)"
     meta = {**metadata(["qpbench", *argv], versions), "threads": 1,
             "track": load_track(points[0].track).as_data(),

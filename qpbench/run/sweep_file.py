@@ -42,6 +42,7 @@ from qpbench.errors import ConfigError
 from qpbench.results.readers import Unreadable, one_line, read_bounded
 from qpbench.run.cases import CONTROLLERS, DEFAULTS, Case
 from qpbench.solvers import MODES, PROFILES, resolve
+from qpbench.untrusted import shown
 from qpbench.world.track_file import load_track
 
 if sys.version_info >= (3, 11):
@@ -111,21 +112,21 @@ def load_sweep(path: Path) -> list[Point]:
         text = read_bounded(Path(path), MAX_SWEEP_BYTES).decode("utf-8")
         data = tomllib.loads(text)
     except FileNotFoundError:
-        raise ConfigError(f"no such sweep file: '{path}'") from None
+        raise ConfigError(f"no such sweep file: {shown(path)}") from None
     except OSError as exc:
-        raise ConfigError(f"cannot read sweep file '{path}': {exc.strerror or exc}") from exc
+        raise ConfigError(f"cannot read sweep file {shown(path)}: {exc.strerror or exc}") from exc
     except (UnicodeDecodeError, Unreadable) as exc:
-        raise ConfigError(f"cannot read sweep file '{path}': {one_line(exc)}") from exc
+        raise ConfigError(f"cannot read sweep file {shown(path)}: {one_line(exc)}") from exc
     except RecursionError:
-        raise ConfigError(f"sweep '{path}': not valid TOML: nested too deeply") from None
+        raise ConfigError(f"sweep {shown(path)}: not valid TOML: nested too deeply") from None
     except ValueError as exc:  # TOMLDecodeError, or an integer of too many digits
-        raise ConfigError(f"sweep '{path}': not valid TOML: {one_line(exc)}") from exc
+        raise ConfigError(f"sweep {shown(path)}: not valid TOML: {one_line(exc)}") from exc
     unknown = set(data) - {"sweep", "grid"}
     if unknown or "grid" not in data:
-        raise ConfigError(f"sweep '{path}': needs a [grid] table and at most a [sweep] table"
+        raise ConfigError(f"sweep {shown(path)}: needs a [grid] table and at most a [sweep] table"
                           + (f", not {sorted(unknown)}" if unknown else ""))
-    controllers = _controllers(data.get("sweep", {}), f"sweep '{path}'")
-    grid = _grid(data["grid"], f"sweep '{path}'", controllers)
+    controllers = _controllers(data.get("sweep", {}), f"sweep {shown(path)}")
+    grid = _grid(data["grid"], f"sweep {shown(path)}", controllers)
     return _points(controllers, grid)
 
 
@@ -214,13 +215,13 @@ def _check_values(key: str, kind: type, values: Any, where: str) -> None:
     """
     if not isinstance(values, list) or not 0 < len(values) <= MAX_GRID_VALUES or \
             any(type(v) is not kind and not (kind is float and type(v) is int) for v in values):
-        raise ConfigError(f"{where}: grid '{key}' must be a non-empty list of "
+        raise ConfigError(f"{where}: grid {shown(key)} must be a non-empty list of "
                           f"{kind.__name__}s (at most {MAX_GRID_VALUES}), got {_shown(values)}")
     if kind is str and any(not v.isprintable() or len(v) > 1000 for v in values):
-        raise ConfigError(f"{where}: grid '{key}' values must be one line of printable text")
+        raise ConfigError(f"{where}: grid {shown(key)} values must be one line of printable text")
     limit = GRID_LIMITS.get(key)
     if limit is not None and any(not 1 <= v <= limit for v in values):  # NaN fails too
-        raise ConfigError(f"{where}: grid '{key}' values must be at least 1 and at most "
+        raise ConfigError(f"{where}: grid {shown(key)} values must be at least 1 and at most "
                           f"{limit}, got {_shown(values)}")
 
 

@@ -39,6 +39,7 @@ from qpbench.solvers.profiles import (
     budget_profile,
     tolerance_profile,
 )
+from qpbench.untrusted import shown
 
 TOLERANCES = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
 """The default tolerance ladder."""
@@ -174,7 +175,7 @@ class TradeoffSpec:
                                       for k, v in dict(data).items()}
             return cls(**values)
         except (TypeError, ValueError) as exc:  # ConfigError is a ValueError
-            raise ConfigError(f"'{where}' holds no readable tradeoff grid: {exc}") from None
+            raise ConfigError(f"{shown(where)} holds no readable tradeoff grid: {exc}") from None
 
 
 def _among(values: tuple[str, ...], allowed: tuple[str, ...], what: str) -> None:

@@ -35,6 +35,7 @@ from qpbench.results.files import ResultsWriter, load_results, read_tables
 from qpbench.run.summary import SOLVES_COLUMNS
 from qpbench.run.tradeoff import LADDERS, TradeoffSpec, budget_units, plan_points
 from qpbench.run.tradeoff_run import planned_rungs, spec_in
+from qpbench.untrusted import shown
 
 AGREE = ("track", "laps", "horizon", "safe_set_points", "reference", "on_failure", "quick")
 """The grid's values every part must share (the rest of the grid is united)."""
@@ -78,7 +79,7 @@ def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str],
         return writer
     writer.meta["tradeoff"]["tables"] = "merged"
     for part, ids in zip(parts, taken, strict=True):
-        rows, traces = read_tables(part, SOLVES_COLUMNS, f"cannot merge '{part}'")
+        rows, traces = read_tables(part, SOLVES_COLUMNS, f"cannot merge {shown(part)}")
         writer.extend([c for c in cases if c["id"] in ids],
                       (r for r in rows if r and r[0] in ids),
                       {k: v for k, v in traces.items() if k.rsplit("/", 2)[0] in ids})
@@ -90,7 +91,7 @@ def _check_agree(first: dict[str, Any], spec0: TradeoffSpec, part0: Path,
                  doc: dict[str, Any], spec: TradeoffSpec, part: Path,
                  across_machines: bool) -> None:
     """Refuse a part that does not share ``first``'s world, rules, qpbench and machine."""
-    head = f"cannot merge '{part}' with '{part0}':"
+    head = f"cannot merge {shown(part)} with {shown(part0)}:"
     for name in AGREE:
         if getattr(spec, name) != getattr(spec0, name):
             raise ResultsError(f"{head} its {name.replace('_', ' ')} is "
@@ -115,7 +116,7 @@ def _check_versions(before: list[dict[str, Any]], doc: dict[str, Any], part: Pat
     known = _versions(before)
     for name, version in _versions([doc]).items():
         if name in known and known[name] != version:
-            raise ResultsError(f"cannot merge '{part}': it flew {name} {version}, an earlier "
+            raise ResultsError(f"cannot merge {shown(part)}: it flew {name} {version}, an earlier "
                                f"part {known[name]}")
 
 
@@ -172,7 +173,7 @@ def _cases(docs: list[dict[str, Any]],
 
 def _check_same(case0: dict[str, Any], part0: Path, case: dict[str, Any], part: Path) -> None:
     """Refuse two parts whose flights of one point differ."""
-    head = f"cannot merge: '{part0}' and '{part}' flew {case['id']} differently"
+    head = f"cannot merge: {shown(part0)} and {shown(part)} flew {case['id']} differently"
     if case["status"] != case0["status"] or len(case["laps"]) != len(case0["laps"]):
         raise ResultsError(f"{head} ({case0['status']}, {len(case0['laps'])} laps against "
                            f"{case['status']}, {len(case['laps'])} laps)")

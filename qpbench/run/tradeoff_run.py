@@ -31,6 +31,7 @@ from qpbench.run.tradeoff import (
 )
 from qpbench.run.tradeoff_exec import execute
 from qpbench.solvers import backend_class
+from qpbench.untrusted import shown
 from qpbench.world.track_file import bundled_tracks, load_track
 
 REFERENCE_WHY = (f"the first installed of {', '.join(REFERENCE_SOLVERS)} "
@@ -60,7 +61,7 @@ def stored_spec(out: Path) -> tuple[TradeoffSpec, dict[str, dict[str, Any]]]:
     spec = spec_in(meta, out, "to resume")
     settings = meta["tradeoff"].get("settings", {})
     if not isinstance(settings, dict) or any(not isinstance(v, dict) for v in settings.values()):
-        raise ResultsError(f"'{out}': its tradeoff's settings are damaged")
+        raise ResultsError(f"{shown(out)}: its tradeoff's settings are damaged")
     return spec, settings
 
 
@@ -70,7 +71,7 @@ def spec_in(meta: dict[str, Any], out: Path, purpose: str) -> TradeoffSpec:
 
     info = meta.get("tradeoff")
     if not isinstance(info, dict) or "spec" not in info:
-        raise ResultsError(f"'{out}' holds no tradeoff {purpose} (its results are another "
+        raise ResultsError(f"{shown(out)} holds no tradeoff {purpose} (its results are another "
                            "command's)")
     return TradeoffSpec.from_data(info["spec"], str(out / "results.json"))
 

@@ -26,6 +26,7 @@ from qpbench.measure.record import SolveRecord
 from qpbench.results.files import json_default
 from qpbench.run.cases import Case
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun
+from qpbench.untrusted import shown
 
 WIRE_FORMAT = "qpbench-point"
 WIRE_VERSION = 1
@@ -151,7 +152,7 @@ def _entry(entry: Any, point_id: str, case: Case, params: dict[str, Any]) -> dic
              "solver": case.solver, "mode": case.mode, "profile": case.profile,
              "track": case.track, "constraints": case.constraints}
     for key, value in asked.items():
-        _expect(key in entry and _same(entry[key], value), f"entry '{key}' is not the point's")
+        _expect(key in entry and _same(entry[key], value), f"entry {shown(key)} is not the point's")
     _expect(entry.get("status") in STATUSES, "entry 'status'")
     if entry.get("error") is not None:
         _string(entry["error"], "entry 'error'")
@@ -170,19 +171,19 @@ def _entry(entry: Any, point_id: str, case: Case, params: dict[str, Any]) -> dic
 def _lap(lap: Any, number: int) -> None:
     _expect(isinstance(lap, dict) and lap.get("lap") == number, f"lap {number}")
     for key, kind in LAP_KEYS.items():
-        _expect(_is(lap.get(key), kind), f"lap {number} '{key}'")
+        _expect(_is(lap.get(key), kind), f"lap {number} {shown(key)}")
 
 
 def _solves(solves: Any) -> None:
     _expect(isinstance(solves, dict), "entry 'solves'")
     for key in ("count", "failed"):
-        _expect(_is(solves.get(key), int) and solves[key] >= 0, f"solves '{key}'")
+        _expect(_is(solves.get(key), int) and solves[key] >= 0, f"solves {shown(key)}")
     for name in SUMMARIES:
         values = solves.get(name)
-        _expect(isinstance(values, dict), f"solves '{name}'")
+        _expect(isinstance(values, dict), f"solves {shown(name)}")
         for key in SUMMARY_KEYS:
             _expect(values.get(key, ...) is None or _is(values[key], NUMBER),
-                    f"solves '{name}' '{key}'")
+                    f"solves {shown(name)} {shown(key)}")
 
 
 def _rows(rows: Any, point_id: str, case: Case) -> list[tuple[Any, ...]]:

@@ -17,6 +17,7 @@ from qpbench.errors import ConfigError, SolverNotAvailable
 from qpbench.solvers.base import MODES, Backend, Capabilities, SolveResult, Status
 from qpbench.solvers.profiles import PROFILES
 from qpbench.solvers.qpsolvers_ import PREFIX, generic_backend, install_hint, qpsolvers_names
+from qpbench.untrusted import shown
 
 __all__ = [
     "MODES", "PROFILES", "Backend", "BackendInfo", "Capabilities", "SolveResult", "Status",
@@ -97,7 +98,7 @@ def resolve(name: str) -> str:
         return name
     if name in qpsolvers_names():
         return PREFIX + name
-    raise ConfigError(f"unknown solver '{name}' (known: {', '.join(known())})")
+    raise ConfigError(f"unknown solver {shown(name)} (known: {', '.join(known())})")
 
 
 def backend_class(name: str) -> type[Backend]:
@@ -120,7 +121,7 @@ def backend_class(name: str) -> type[Backend]:
     try:
         module = importlib.import_module(info.module)
     except ImportError as exc:
-        raise SolverNotAvailable(f"solver '{name}' is not installed: {info.install}") from exc
+        raise SolverNotAvailable(f"solver {shown(name)} is not installed: {info.install}") from exc
     cls: type[Backend] = getattr(module, info.cls)
     return cls
 

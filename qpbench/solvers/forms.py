@@ -29,6 +29,7 @@ from formulations.qp import QPUpdate, SparseQP, WarmStart
 from formulations.stagewise import StagewiseForm
 from qpbench.errors import ConfigError, Unsupported
 from qpbench.solvers.base import SolveResult
+from qpbench.untrusted import shown
 
 FORM_BUILDERS: dict[str, Callable[[SparseQP], Form]] = {
     "sparse": SparseForm, "condensed": condensed_form, "stagewise": StagewiseForm,
@@ -52,7 +53,7 @@ def build_form(name: str, qp: SparseQP) -> Form:
 
     """
     if name not in FORMS:
-        raise ConfigError(f"unknown form '{name}' (choose from {', '.join(FORMS)})")
+        raise ConfigError(f"unknown form {shown(name)} (choose from {', '.join(FORMS)})")
     builder = FORM_BUILDERS.get(name)
     if builder is None:
         raise Unsupported(f"the {name} form is not available in this qpbench")

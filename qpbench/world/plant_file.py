@@ -45,7 +45,7 @@ def load_plant(name: str, model: DroneModel, path: Path | None = None) -> Nonlin
     ``path`` is a plant file (``--plant-file``), the bundled one when None.
     """
     if name not in PLANTS:
-        raise ConfigError(f"unknown plant '{name}' (choose from {', '.join(PLANTS)})")
+        raise ConfigError(f"unknown plant {shown(name)} (choose from {', '.join(PLANTS)})")
     if name == "affine":
         if path is not None:
             raise ConfigError("--plant-file is the nonlinear plant's; give --plant nonlinear")
@@ -80,7 +80,7 @@ def parse_plant(text: str, label: str = "<text>") -> PlantParameters:
     if unknown or missing:
         raise ConfigError(f"{where}: unknown key(s) {sorted(unknown)}" if unknown
                           else f"{where}: missing {', '.join(sorted(missing))}")
-    values = {key: _number(data[key], f"{where}: '{key}'") for key in (*_NUMBERS, *_BOUNDS)}
+    values = {key: _number(data[key], f"{where}: {shown(key)}") for key in (*_NUMBERS, *_BOUNDS)}
     drag = data["drag"]
     if not isinstance(drag, list) or len(drag) != 3:
         raise ConfigError(f"{where}: 'drag' must be an array of three numbers (x1, x2, x3)")

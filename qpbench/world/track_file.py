@@ -76,7 +76,7 @@ def load_track(name_or_path: str | Path) -> Track:
 def _read_track_text(name_or_path: str) -> tuple[str, str]:
     if name_or_path in bundled_tracks():
         ref = resources.files("qpbench.world.tracks") / f"{name_or_path}.toml"
-        return ref.read_text(encoding="utf-8"), f"'{name_or_path}'"
+        return ref.read_text(encoding="utf-8"), f"{shown(name_or_path)}"
     path = Path(name_or_path)
     label = shown(path)
     try:
@@ -134,8 +134,8 @@ def parse_track(data: dict[str, Any], label: str = "<data>", flown: bool = True)
 
 def _number(table: dict[str, Any], key: str, where: str) -> float:
     if key not in table:
-        raise TrackError(f"{where}: missing '{key}'")
-    return finite_number(table[key], f"{where}: '{key}'", TrackError)
+        raise TrackError(f"{where}: missing {shown(key)}")
+    return finite_number(table[key], f"{where}: {shown(key)}", TrackError)
 
 
 def _parse_segment(raw: Any, where: str, half_width: float, half_height: float) -> Segment:
