@@ -76,6 +76,21 @@ def _output_file(path: Path, overwrite: bool) -> None:
     check_target(path, "--out", replace=overwrite)
 
 
+HISTORY_FIGURE = "qpbench-history.png"
+"""The figure ``qpbench history`` draws without ``--out``, in the current directory."""
+
+
+def written(path: Path, asked: bool) -> str:
+    """``path`` for the line saying it was written; where no ``--out`` named it, also where.
+
+    A file written where the user did not ask (the current directory) is said so, with
+    the directory in full, on the command's one line.
+    """
+    if asked:
+        return shown(path)
+    return f"{shown(path)} (in the current directory {shown(Path.cwd())}; --out chooses)"
+
+
 def export(args: argparse.Namespace) -> int:
     """``qpbench export TRACE --step K --out FILE``."""
     _output_file(args.out, args.overwrite)
@@ -132,14 +147,15 @@ def _verdict(result: Comparison, stream: TextIO) -> None:
 
 def history_trend(args: argparse.Namespace) -> int:
     """``qpbench history DIR...``: a metric's trend, as a table and a figure."""
-    if args.out.suffix[1:].lower() not in figures.image_formats():
-        raise UsageError(f"--out {shown(args.out)}: a trend is drawn as "
+    out = args.out if args.out is not None else Path(HISTORY_FIGURE)
+    if out.suffix[1:].lower() not in figures.image_formats():
+        raise UsageError(f"--out {shown(out)}: a trend is drawn as "
                          f"{', '.join(figures.image_formats())}; name a file ending in one")
-    _output_file(args.out, args.overwrite)
+    _output_file(out, args.overwrite)
     h = trend.history(args.dirs, args.metric)
     for line in trend.table(h):
         print(line)
-    print(f"drawn in {trend.draw(h, args.out)}")
+    print(f"drawn in {written(trend.draw(h, out), args.out is not None)}")
     return 0
 
 
@@ -154,7 +170,8 @@ def draw_track(args: argparse.Namespace) -> int:
     lap_figures.track_3d(track, [], {}, None, out)
     arcs = sum(1 for seg in track.segments if seg.is_arc)
     print(f"track {shown(track.name)}: {track.length:.2f} m, {len(track.segments)} segments "
-          f"({arcs} arcs), tube {track.width:g} x {track.height:g} m, closes; drawn in {out}")
+          f"({arcs} arcs), tube {track.width:g} x {track.height:g} m, closes; drawn in "
+          f"{written(out, args.out is not None)}")
     return 0
 
 

@@ -16,6 +16,7 @@ from qpbench.cli import options as opt
 from qpbench.cli.commands import COMMANDS
 from qpbench.cli.optimal import optimal_command
 from qpbench.cli.parser import SUBCOMMANDS, build_parser
+from qpbench.cli.pipes import readers_may_leave
 from qpbench.cli.runner import run_command
 from qpbench.cli.signals import interrupted, interrupts_raised
 from qpbench.cli.tradeoff import merge, tradeoff
@@ -31,7 +32,17 @@ from qpbench.untrusted import escaped, shown
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``qpbench`` command."""
+    """Entry point of the ``qpbench`` command.
+
+    A reader of its output that goes away (``qpbench list | head -1``) ends nothing: the
+    rest of the output is dropped and the command ends as it would have
+    (:mod:`qpbench.cli.pipes`).
+    """
+    with readers_may_leave():
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     argv = _with_default_command(list(sys.argv[1:] if argv is None else argv))
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from qpbench.cli import options as opt
+from qpbench.cli.commands import written
 from qpbench.control.optimal import Solve
 from qpbench.control.scenario import World
 from qpbench.errors import UsageError
@@ -67,7 +68,7 @@ def optimal_command(args: argparse.Namespace, argv: list[str]) -> int:
           f"{fewest}), {reference.steps - lap.steps} steps faster than its start")
     print(f"check: model defect {check.defect:.1e}, input excess {check.input_excess:.1e}, "
           f"state excess {check.state_excess:.1e}, outside the tube {check.tube_excess_m:.1e} m")
-    print(f"wrote {out}")
+    print(f"wrote {written(out, args.out is not None or args.run_dir is not None)}")
     return 0
 
 

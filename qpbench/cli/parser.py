@@ -317,7 +317,7 @@ def _add_history(sub: _Subparsers) -> None:
                      help="run directories (or results.json files), oldest first")
     his.add_argument("--metric", choices=list(METRICS), default="median-call",
                      help="what to follow (default median-call)")
-    his.add_argument("--out", type=Path, default=Path("qpbench-history.png"),
+    his.add_argument("--out", type=Path, default=None,
                      help="the figure to write (default ./qpbench-history.png)")
     his.add_argument("--overwrite", action="store_true", help="replace the figure if it exists")
 
