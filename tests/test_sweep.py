@@ -10,7 +10,7 @@ from qpbench.cli.main import main
 from qpbench.errors import QPBenchError
 from qpbench.results.files import load_results
 from qpbench.run import sweep
-from qpbench.run.sweep import load_sweep
+from qpbench.run.sweep_file import load_sweep
 from qpbench.solvers import register, unregister
 
 GRID = """

@@ -15,7 +15,7 @@ from typing import Any
 from qpbench.cli import options as opt
 from qpbench.cli.commands import COMMANDS
 from qpbench.cli.optimal import optimal_command
-from qpbench.cli.parser import SUBCOMMANDS, build_parser
+from qpbench.cli.parser import SUBCOMMANDS, SWEEP_OUT, build_parser
 from qpbench.cli.pipes import readers_may_leave
 from qpbench.cli.runner import run_command
 from qpbench.cli.signals import interrupted, interrupts_raised
@@ -98,18 +98,38 @@ def _replay(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def _sweep(args: argparse.Namespace, argv: list[str]) -> int:
-    """``qpbench sweep FILE``: run the grid, then write its report.
+    """``qpbench sweep FILE`` (or ``--resume DIR``): run the grid, then write its report.
 
     ``--out`` is claimed as a run claims it: locked while the sweep runs, and refused
-    when it holds anything but a run's results that ``--overwrite`` replaces.
+    when it holds anything but a run's results that ``--overwrite`` replaces. A resumed
+    sweep takes its grid and settings from its results: a file, ``--set`` or
+    ``--overwrite`` beside ``--resume`` is refused.
     """
+    out = _sweep_out(args)
     settings = opt.settings(args.set)
-    with claim(args.out):
-        check_fresh(args.out, args.overwrite, ())
-        code = sweep_command(args.file, args.out, argv, args.jobs, args.scheduler, settings,
+    with claim(out):
+        if args.resume is None:
+            check_fresh(out, args.overwrite, ())
+        code = sweep_command(args.file, out, argv, args.jobs, args.scheduler, settings,
                              args.overwrite, print, args.case_timeout, args.solve_timeout)
-        print(f"report: {write_report(args.out)}")
+        print(f"report: {write_report(out)}")
     return code
+
+
+def _sweep_out(args: argparse.Namespace) -> Path:
+    """The sweep's directory: ``--out`` (default ./qpbench-sweep), or the one resumed."""
+    if args.resume is None:
+        if args.file is None:
+            raise UsageError("sweep needs a sweep file (or --resume DIR)")
+        return args.out or Path(SWEEP_OUT)
+    given = [name for name, on in (("a sweep file", args.file is not None),
+                                   ("--set", bool(args.set)), ("--overwrite", args.overwrite),
+                                   ("another --out", args.out is not None
+                                    and not _same_dir(args.out, args.resume))) if on]
+    if given:
+        raise UsageError(f"sweep --resume DIR takes no {given[0]}: the sweep goes on with "
+                         "its own grid and settings")
+    return args.resume
 
 
 def _resumed(parser: argparse.ArgumentParser, argv: list[str], out: Path) -> argparse.Namespace:

@@ -260,17 +260,26 @@ def _add_report(sub: _Subparsers) -> None:
     rpt.add_argument("dir", type=Path, help="the run's output directory")
 
 
+SWEEP_OUT = "qpbench-sweep"
+"""Where a sweep writes unless ``--out`` says."""
+
+
 def _add_sweep(sub: _Subparsers) -> None:
     """``qpbench sweep FILE``."""
     swp = sub.add_parser("sweep", help="run a grid of parameters from a TOML sweep file")
-    swp.add_argument("file", type=Path, help="the sweep file")
+    swp.add_argument("file", type=Path, nargs="?", default=None,
+                     help="the sweep file (none with --resume)")
     swp.add_argument("--jobs", type=_jobs(), default=2,
                      help="local worker processes (default 2)")
     swp.add_argument("--scheduler", default=None, metavar="ADDRESS",
                      help="a Dask distributed scheduler, tcp://HOST:PORT, instead of local jobs")
     _add_settings(swp)
-    _add_out_dir(swp, "qpbench-sweep")
+    swp.add_argument("--out", type=Path, default=None,
+                     help=f"output directory (default ./{SWEEP_OUT})")
     swp.add_argument("--overwrite", action="store_true", help="replace results in --out")
+    swp.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                     help="finish the interrupted sweep in DIR with its own grid and "
+                          "settings, keeping its finished points")
     _add_timeouts(swp, "wall-clock limit of one point on the local pool",
                   "on the local pool, a step longer than S seconds gets its point flown "
                   "again with guarded solves")

@@ -24,14 +24,17 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from qpbench import __version__
 from qpbench.control.mpc import MPC_LEAD_M
 from qpbench.control.scenario import World
-from qpbench.errors import ConfigError, QPBenchError
+from qpbench.errors import ConfigError, QPBenchError, ResultsError
+from qpbench.results.files import ResultsWriter, metadata
+from qpbench.results.inputs import check_unchanged, track_digest
 from qpbench.run.cases import DEFAULTS, RunOptions
 from qpbench.run.flight import run_case
 from qpbench.run.isolation import run_isolated, worker_pool
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun, solve_summary
-from qpbench.run.sweep_file import Point, load_sweep
+from qpbench.run.sweep_file import Point, parse_sweep, read_sweep
 from qpbench.run.wire import WorkerFailure, decode_run, encode_failure, encode_run
 from qpbench.untrusted import shown
 from qpbench.world.track_file import load_track
@@ -149,35 +152,95 @@ def _crashed(point: Point, error: str) -> CaseRun:
     return CaseRun(entry, [], {})
 
 
-def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: str | None,
-                  settings: dict[str, dict[str, Any]], overwrite: bool,
+def sweep_command(path: Path | None, out: Path, argv: list[str], jobs: int,
+                  scheduler: str | None, settings: dict[str, dict[str, Any]], overwrite: bool,
                   say: Callable[[str], None], timeout_s: float = DEFAULTS.case_timeout_s,
                   solve_limit_s: float = DEFAULTS.solve_limit_s) -> int:
-    """``qpbench sweep FILE``: run the grid, writing the results as points finish.
+    """``qpbench sweep FILE`` (or ``--resume DIR``: ``path`` None): run the grid's points.
 
-    The report is the command line's to write, from the files (:mod:`qpbench.report`).
+    A new sweep stores its file's text, its settings and its tracks' digests, and writes
+    its (empty) results at once, so that an interruption at any time leaves a sweep that
+    ``--resume`` finishes with the grid and settings it began with, keeping each finished
+    point; the results are written as points finish. The report is the command line's
+    to write, from the files (:mod:`qpbench.report`).
     """
-    from qpbench.results.files import ResultsWriter, metadata
-    from qpbench.solvers import backend_class
-
-    points = load_sweep(path)
-    solvers = sorted({p.case.solver for p in points if p.case.solver})
-    versions = {name: backend_class(name).version() for name in solvers}
-    if (out / "results.json").exists() and not overwrite:
-        raise ConfigError(f"{shown(out)} already holds a run's results: --overwrite replaces it")
-    where = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local worker(s)"
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1,
-            "track": load_track(points[0].track).as_data(),
-            "sweep": {"file": str(path), "points": len(points), "ran_on": where,
-                      "parallel_load": scheduler is not None or jobs > 1}}
-    writer = ResultsWriter(out, meta, SOLVES_COLUMNS)
+    if path is None:
+        writer, points, settings = _resumed(out)
+    else:
+        text = read_sweep(path)
+        points = parse_sweep(text, f"sweep {shown(path)}")
+        writer = _new_sweep(path, text, points, out, argv, jobs, scheduler, settings,
+                            overwrite)
+    for point in points:
+        if point.id in writer.finished:
+            say(f"{point.id}: finished before, kept")
+    todo = [p for p in points if p.id not in writer.finished]
 
     def done(point: Point, run: CaseRun) -> None:
         writer.add(run.entry, run.rows, run.traces)
         say(f"{point.id}: {run.entry['status']}"
               + (f" ({run.entry['error']})" if run.entry["error"] else ""))
 
-    say(f"{len(points)} points on {where}")
-    execute(points, settings, jobs, scheduler, done, timeout_s, solve_limit_s)
+    where = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local worker(s)"
+    say(f"{len(todo)} of {len(points)} points on {where}")
+    execute(todo, settings, jobs, scheduler, done, timeout_s, solve_limit_s)
     say(f"wrote {writer.results_path}")
     return 0
+
+
+def _versions(points: list[Point]) -> dict[str, str]:
+    from qpbench.solvers import backend_class
+
+    return {name: backend_class(name).version()
+            for name in sorted({p.case.solver for p in points if p.case.solver})}
+
+
+def _track_digests(points: list[Point]) -> dict[str, str]:
+    """The SHA-256 of each track the points fly, by the name the grid gives it."""
+    return {name: track_digest(load_track(name).as_data())
+            for name in dict.fromkeys(p.track for p in points)}
+
+
+def _new_sweep(path: Path, text: str, points: list[Point], out: Path, argv: list[str],
+               jobs: int, scheduler: str | None, settings: dict[str, dict[str, Any]],
+               overwrite: bool) -> ResultsWriter:
+    """The writer of a new sweep, its empty results written at once."""
+    if (out / "results.json").exists() and not overwrite:
+        raise ConfigError(f"{shown(out)} already holds a run's results: --overwrite replaces "
+                          "it, --resume finishes a sweep")
+    where = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local worker(s)"
+    meta = {**metadata(["qpbench", *argv], _versions(points)), "threads": 1,
+            "track": load_track(points[0].track).as_data(),
+            "sweep": {"file": str(path), "points": len(points), "ran_on": where,
+                      "parallel_load": scheduler is not None or jobs > 1, "text": text,
+                      "settings": settings, "tracks": _track_digests(points)}}
+    writer = ResultsWriter(out, meta, SOLVES_COLUMNS)
+    writer.save()
+    return writer
+
+
+def _resumed(out: Path) -> tuple[ResultsWriter, list[Point], dict[str, dict[str, Any]]]:
+    """The sweep in ``out`` to finish: its writer, its stored grid's points, its settings.
+
+    Its stored file text is read by the rules of a sweep file; its tracks, qpbench and
+    solver versions must be those it began with.
+    """
+    writer = ResultsWriter.resume(out, SOLVES_COLUMNS)
+    info = writer.meta.get("sweep")
+    if not isinstance(info, dict) or "text" not in info:
+        raise ResultsError(f"{shown(out)} holds no sweep to resume (another command's "
+                           "results, or a sweep's from before --resume)")
+    points = parse_sweep(info["text"], f"{shown(out / 'results.json')} (meta.sweep.text)")
+    settings = info.get("settings", {})
+    if not isinstance(settings, dict) or any(not isinstance(v, dict) for v in settings.values()):
+        raise ResultsError(f"{shown(out)}: its sweep's settings are damaged")
+    check_unchanged(writer.meta, load_track(points[0].track).as_data(), _versions(points),
+                    __version__, str(out))
+    stored, now = info.get("tracks"), _track_digests(points)
+    changed = [name for name, digest in now.items()
+               if not isinstance(stored, dict) or stored.get(name) != digest]
+    if changed:
+        raise ResultsError(f"cannot resume {shown(out)}: the track {shown(changed[0])} "
+                           "changed since the sweep began: start a new sweep")
+    writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
+    return writer, points, settings

@@ -108,25 +108,41 @@ def load_sweep(path: Path) -> list[Point]:
 
     The file is untrusted: anything but a valid grid is a :class:`ConfigError` of one line.
     """
+    return parse_sweep(read_sweep(path), f"sweep {shown(path)}")
+
+
+def read_sweep(path: Path) -> str:
+    """The text of the sweep file ``path`` (at most :data:`MAX_SWEEP_BYTES`, UTF-8)."""
     try:
-        text = read_bounded(Path(path), MAX_SWEEP_BYTES).decode("utf-8")
-        data = tomllib.loads(text)
+        return read_bounded(Path(path), MAX_SWEEP_BYTES).decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(f"no such sweep file: {shown(path)}") from None
     except OSError as exc:
         raise ConfigError(f"cannot read sweep file {shown(path)}: {exc.strerror or exc}") from exc
     except (UnicodeDecodeError, Unreadable) as exc:
         raise ConfigError(f"cannot read sweep file {shown(path)}: {one_line(exc)}") from exc
+
+
+def parse_sweep(text: Any, where: str) -> list[Point]:
+    """The points of a sweep file's text, checked as a file's are (``where`` names it).
+
+    A resumed sweep parses the text its results stored, by the same rules.
+    """
+    if not isinstance(text, str) or len(text.encode("utf-8", "replace")) > MAX_SWEEP_BYTES:
+        raise ConfigError(f"{where}: not the text of a sweep file of at most "
+                          f"{MAX_SWEEP_BYTES} bytes")
+    try:
+        data = tomllib.loads(text)
     except RecursionError:
-        raise ConfigError(f"sweep {shown(path)}: not valid TOML: nested too deeply") from None
+        raise ConfigError(f"{where}: not valid TOML: nested too deeply") from None
     except ValueError as exc:  # TOMLDecodeError, or an integer of too many digits
-        raise ConfigError(f"sweep {shown(path)}: not valid TOML: {one_line(exc)}") from exc
+        raise ConfigError(f"{where}: not valid TOML: {one_line(exc)}") from exc
     unknown = set(data) - {"sweep", "grid"}
     if unknown or "grid" not in data:
-        raise ConfigError(f"sweep {shown(path)}: needs a [grid] table and at most a [sweep] table"
+        raise ConfigError(f"{where}: needs a [grid] table and at most a [sweep] table"
                           + (f", not {sorted(unknown)}" if unknown else ""))
-    controllers = _controllers(data.get("sweep", {}), f"sweep {shown(path)}")
-    grid = _grid(data["grid"], f"sweep {shown(path)}", controllers)
+    controllers = _controllers(data.get("sweep", {}), where)
+    grid = _grid(data["grid"], where, controllers)
     return _points(controllers, grid)
 
 
