@@ -15,7 +15,10 @@ settings), qpbench's version, each solver's version, and the machine's CPU model
 than one machine its median call on each (``meta.tradeoff.across_machines``), which the
 report shows as the measured ratio between them. A point that two parts flew (the LQR lap,
 a reference) must have flown the same laps, lap times and excursions, which do not depend
-on the machine's speed; the first part's is kept.
+on the machine's speed; the first part's is kept. A time limit is the machine's, not the
+flight's: where one part's point stopped at its time limit (``timeout``), its laps must be
+the first laps of the other's, and the flight that went further is kept (one that ended,
+else the one with more laps), its tables with it.
 
 The tables (``solves.csv``, ``laps.npz``) are merged when every part has both; else the
 merged directory holds ``results.json`` alone, which is all the report reads, and its
@@ -157,32 +160,41 @@ def _union(specs: list[TradeoffSpec]) -> TradeoffSpec:
 def _cases(docs: list[dict[str, Any]],
            parts: list[Path]) -> tuple[list[dict[str, Any]], list[set[str]]]:
     """Every point once, in the parts' order, and the ids each part gives."""
-    kept: dict[str, tuple[dict[str, Any], Path]] = {}
-    taken: list[set[str]] = []
-    for doc, part in zip(docs, parts, strict=True):
-        ids = set()
+    kept: dict[str, tuple[dict[str, Any], Path, int]] = {}
+    for number, (doc, part) in enumerate(zip(docs, parts, strict=True)):
         for case in doc["cases"]:
-            if case["id"] not in kept:
-                kept[case["id"]] = (case, part)
-                ids.add(case["id"])
-            else:
-                _check_same(*kept[case["id"]], case, part)
-        taken.append(ids)
-    return [copy.deepcopy(case) for case, _ in kept.values()], taken
+            held = kept.get(case["id"])
+            if held is None or _check_same(held[0], held[1], case, part):
+                kept[case["id"]] = (case, part, number)
+    taken = [{i for i, (_, _, n) in kept.items() if n == number} for number in range(len(docs))]
+    return [copy.deepcopy(case) for case, _, _ in kept.values()], taken
 
 
-def _check_same(case0: dict[str, Any], part0: Path, case: dict[str, Any], part: Path) -> None:
-    """Refuse two parts whose flights of one point differ."""
+def _check_same(case0: dict[str, Any], part0: Path, case: dict[str, Any], part: Path) -> bool:
+    """Refuse two parts whose flights of one point differ; whether ``case`` goes further.
+
+    Flights that both ended must agree in status and every lap. Where one stopped at its
+    time limit, the laps it flew must be the other's first ones; the one that went
+    further (ended, else more laps) is the point's.
+    """
     head = f"cannot merge: {shown(part0)} and {shown(part)} flew {case['id']} differently"
-    if case["status"] != case0["status"] or len(case["laps"]) != len(case0["laps"]):
+    timed_out = "timeout" in (case["status"], case0["status"])
+    if not timed_out and (case["status"] != case0["status"]
+                          or len(case["laps"]) != len(case0["laps"])):
         raise ResultsError(f"{head} ({case0['status']}, {len(case0['laps'])} laps against "
                            f"{case['status']}, {len(case['laps'])} laps)")
-    for number, (a, b) in enumerate(zip(case0["laps"], case["laps"], strict=True), 1):
+    for number, (a, b) in enumerate(zip(case0["laps"], case["laps"]), 1):
         if abs(a["lap_time_s"] - b["lap_time_s"]) > LAP_TIME_TOL_S or \
                 abs(a["max_track_violation_m"] - b["max_track_violation_m"]) > EXCURSION_TOL_M:
             raise ResultsError(f"{head} (lap {number}: {a['lap_time_s']:.2f} s, "
                                f"{a['max_track_violation_m']:.3f} m out against "
                                f"{b['lap_time_s']:.2f} s, {b['max_track_violation_m']:.3f} m)")
+    return _reach(case) > _reach(case0)
+
+
+def _reach(case: dict[str, Any]) -> tuple[bool, int]:
+    """How far a flight went: whether it ended (not at its time limit), then its laps."""
+    return case["status"] != "timeout", len(case["laps"])
 
 
 def _meta(docs: list[dict[str, Any]], parts: list[Path], union: TradeoffSpec,
