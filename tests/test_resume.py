@@ -77,7 +77,7 @@ def test_resume_still_takes_no_other_options(lqr_run, capsys, extra):
 
 def test_a_run_stores_the_digest_of_its_track(lqr_run):
     inputs = load_results(lqr_run)["meta"]["inputs"]
-    assert inputs == {"track": TRACK, "track_file": None,
+    assert inputs == {"track": TRACK, "track_file": None, "plant_file": None,
                       "track_sha256": track_digest(load_track(TRACK).as_data())}
 
 

@@ -142,8 +142,16 @@ def _resumed(parser: argparse.ArgumentParser, argv: list[str], out: Path) -> arg
     args = parser.parse_args([*_stored_run(out, meta), "--out", str(out)])
     args.resume, args.overwrite = out, False
     args.track = stored_track_file(meta, args.track) or args.track  # from any directory
+    args.plant_file = _stored_plant_file(meta, args.plant_file)
     _check_stored_record(args.record, out)
     return args
+
+
+def _stored_plant_file(meta: Any, given: Path | None) -> Path | None:
+    """The plant file a run stored as an absolute path, so that it resumes from anywhere."""
+    inputs = meta.get("inputs") if isinstance(meta, dict) else None
+    stored = inputs.get("plant_file") if isinstance(inputs, dict) else None
+    return Path(stored) if given is not None and isinstance(stored, str) else given
 
 
 def _check_stored_record(record: Path | None, out: Path) -> None:

@@ -88,7 +88,9 @@ def _track(args: argparse.Namespace) -> Track:
             return load_track(args.track)
         raise UsageError(f"{shown(args.run_dir)} does not store its track; give --track")
     track = parse_track(stored, f"'{args.run_dir}/results.json' (meta.track)")
-    if args.track is not None and load_track(args.track).name != track.name:
+    given = None if args.track is None else load_track(args.track)
+    if given is not None and given.as_data() != track.as_data():  # by content, not name
+        same = " (of its name, other geometry)" if given.name == track.name else ""
         raise UsageError(f"--track {shown(args.track)} is not the track of the run in "
-                         f"{shown(args.run_dir)} ({shown(track.name)})")
+                         f"{shown(args.run_dir)} ({shown(track.name)}){same}")
     return track

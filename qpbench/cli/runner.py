@@ -26,7 +26,7 @@ from qpbench.errors import UsageError
 from qpbench.measure.replay import run_replay
 from qpbench.report.markdown import write_report
 from qpbench.results.files import ResultsWriter, metadata
-from qpbench.results.inputs import check_unchanged, run_inputs
+from qpbench.results.inputs import check_plant_unchanged, check_unchanged, run_inputs
 from qpbench.results.laps import lap_time
 from qpbench.results.outdir import (
     LOCK_NAME,
@@ -260,20 +260,27 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
     if args.resume is not None:
         writer = ResultsWriter.resume(args.out, SOLVES_COLUMNS)
         check_unchanged(writer.meta, track, p.versions, __version__, str(args.out))
+        check_plant_unchanged(writer.meta, _plant_meta(args, p), str(args.out))
         writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
         return writer
     check_fresh(args.out, args.overwrite, replay_files())
     meta = {**metadata(["qpbench", *argv], p.versions), "threads": 1, "track": track,
-            "inputs": run_inputs(track, args.track, _track_file(args.track)),
+            "inputs": {**run_inputs(track, args.track, _track_file(args.track)),
+                       "plant_file": None if args.plant_file is None
+                       else str(Path(args.plant_file).resolve())},
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
             "world": {"horizon": args.horizon, "safe_set_points": args.safe_set_points,
                       "mpc_lead_m": args.mpc_lead, "model": args.model},
             "solve_timeout_s": None if args.in_process else args.solve_timeout,
-            "plant": {"name": args.plant,
-                      "params": None if p.plant is None else asdict(p.plant.params)}}
+            "plant": _plant_meta(args, p)}
     writer = ResultsWriter(args.out, meta, SOLVES_COLUMNS)
     writer.save()
     return writer
+
+
+def _plant_meta(args: argparse.Namespace, p: Plan) -> dict[str, Any]:
+    """What ``meta.plant`` holds: the plant's name and parameters (None: the model's own)."""
+    return {"name": args.plant, "params": None if p.plant is None else asdict(p.plant.params)}
 
 
 def _track_file(track: str) -> str | None:

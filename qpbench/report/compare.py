@@ -14,9 +14,11 @@ the closed-loop median calls (limit ``max_slowdown``), which on a loaded machine
 up to 1.46x between two runs of the same code.
 
 The two runs must have flown one experiment: the same track (``meta.track``, its
-geometry) and, where both say, the same world (``meta.world``: horizon, K_SS, MPC's lead);
-otherwise every lap time would differ for another reason than the change, and the check
-refuses, one line.
+geometry) and, where both say, the same world (``meta.world``: horizon, K_SS, MPC's lead,
+the model), the same plant (``meta.plant``: its name and every parameter) and, per case,
+the same safe set (its laps and its selection rule), form, plant and model; otherwise
+every lap time would differ for another reason than the change, and the check refuses in
+one line naming what differs.
 
 ``--format github`` prints what github-action-benchmark reads with its
 ``customSmallerIsBetter`` tool: a JSON list of ``{"name", "unit", "value"}``; per case the
@@ -41,6 +43,7 @@ from qpbench.report.timing_check import (
     normalised,
     other_machine,
 )
+from qpbench.results.inputs import first_difference
 from qpbench.results.laps import last_lap_time
 from qpbench.untrusted import shown
 
@@ -105,6 +108,7 @@ def compare(base: dict[str, Any], new: dict[str, Any], limits: Limits | None = N
         if n is None:
             out.regressions.append(f"{b['id']}: missing from the new results")
         else:
+            _same_case(b, n)
             _case(out, b, n, limits, judge_calls=limits.timing and not robust)
     extra = sorted(set(new_cases) - {c["id"] for c in base["cases"]})
     out.lines += [f"{name}: new case (not in the base)" for name in extra]
@@ -135,6 +139,27 @@ def same_experiment(base: dict[str, Any], new: dict[str, Any]) -> None:
                 raise ConfigError(f"BASE and NEW flew different worlds, {key} "
                                   f"{base_world[key]!r} and {new_world[key]!r}: compare "
                                   "judges two runs of one experiment")
+    base_plant, new_plant = base.get("plant"), new.get("plant")
+    if isinstance(base_plant, dict) and isinstance(new_plant, dict):
+        found = first_difference(base_plant, new_plant)
+        if found is not None:
+            raise ConfigError(f"BASE and NEW flew different plants (plant.{found}): compare "
+                              "judges two runs of one experiment")
+
+
+CASE_DEFINED = ("safe_set_laps", "safe_set_from", "form", "plant", "model")
+"""What a case's entry says of how it flew beyond its id: where BASE and NEW both say, it
+must agree (its id leaves the one-lap safe set, the sparse form and the affine plant out,
+and the safe set's selection rule is in none)."""
+
+
+def _same_case(b: dict[str, Any], n: dict[str, Any]) -> None:
+    """Refuse a case of NEW that has BASE's id but flew another way (:data:`CASE_DEFINED`)."""
+    for key in CASE_DEFINED:
+        if b.get(key) is not None and n.get(key) is not None and b[key] != n[key]:
+            raise ConfigError(f"BASE and NEW flew {b['id']} differently: its {key} is "
+                              f"{b[key]!r} in BASE, {n[key]!r} in NEW: compare judges two "
+                              "runs of one experiment")
 
 
 def _case(out: Comparison, b: dict[str, Any], n: dict[str, Any], limits: Limits,

@@ -66,6 +66,58 @@ def check_unchanged(meta: dict[str, Any], track: dict[str, Any], versions: dict[
                                f"{before.get(name, 'no ' + name)}")
 
 
+def first_difference(was: Any, now: Any, where: str = "") -> str | None:
+    """Where two stored values first differ, ``KEY: WAS against NOW``; None where they agree.
+
+    Dicts are compared key by key (in sorted order), lists item by item, tuples as the
+    lists JSON makes of them; ``where`` is the dotted path so far.
+    """
+    was, now = _plain(was), _plain(now)
+    if isinstance(was, dict) and isinstance(now, dict):
+        for key in sorted(set(was) | set(now), key=str):
+            found = first_difference(was.get(key), now.get(key), f"{where}.{key}".lstrip("."))
+            if found is not None:
+                return found
+        return None
+    if isinstance(was, list) and isinstance(now, list) and len(was) == len(now):
+        for number, (a, b) in enumerate(zip(was, now, strict=True)):
+            found = first_difference(a, b, f"{where}[{number}]")
+            if found is not None:
+                return found
+        return None
+    if was == now and type(was) is type(now) or (_number(was) and _number(now) and was == now):
+        return None
+    return f"{where or 'the value'}: {_short(was)} against {_short(now)}"
+
+
+def _plain(value: Any) -> Any:
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def check_plant_unchanged(meta: dict[str, Any], plant: dict[str, Any], where: str) -> None:
+    """Refuse to resume a run whose plant (``meta.plant``: name and parameters) changed.
+
+    A plant file is the same plant by its parameters, not by its path's spelling; a run
+    that stores no plant (from before plants) is not held to it.
+    """
+    stored = meta.get("plant")
+    if not isinstance(stored, dict):
+        return
+    found = first_difference(stored, plant)
+    if found is not None:
+        raise ResultsError(f"cannot resume {shown(where)}: its plant changed since the run "
+                           f"began ({found}): start a new run")
+
+
 def _mapping(value: Any) -> dict[str, Any]:
     return value if isinstance(value, dict) else {}
 
