@@ -178,9 +178,6 @@ BAD_DOCS = {
     "a summary as a list": (_set(["entry", "solves", "solve_ms"], [1.0]), "solves 'solve_ms'"),
     "a median as a string": (_set(["entry", "solves", "iterations", "median"], "11"),
                              "solves 'iterations' 'median'"),
-    "NaN in the entry": (_set(["entry", "extra"], float("nan")), "non-finite"),
-    "infinity in a lap": (_set(["entry", "laps", 0, "lap_time_s"], float("inf")),
-                          "non-finite"),
     "rows as a string": (_set(["rows"], "x"), "rows"),
     "a row that is an object": (_set(["rows", 0], {}), "a row's length"),
     "a row too short": (lambda d: d["rows"][0].pop(), "a row's length"),
@@ -209,6 +206,27 @@ BAD_DOCS = {
     "a position of strings": (_set(["traces", f"{LAP}/position", 0], ["a", "b", "c"]),
                               "other than numbers"),
 }
+
+
+UNSAVABLE = {
+    # a result of the right shape whose entry results.json could not hold: the point's failure
+    "NaN in the entry": (_set(["entry", "extra"], float("nan")), "non-finite"),
+    "infinity in a lap": (_set(["entry", "laps", 0, "lap_time_s"], float("inf")),
+                          "non-finite"),
+    "a negative lap time": (_set(["entry", "laps", 0, "lap_time_s"], -1.0),
+                            "entry.laps[0].lap_time_s"),
+    "no failure streak": (_drop("entry", "laps", 0, "max_failure_streak"),
+                          "entry.laps[0] lacks 'max_failure_streak'"),
+}
+
+
+@pytest.mark.parametrize("name", UNSAVABLE)
+def test_an_answer_results_json_could_not_hold_is_the_points_failure(flown, name):
+    change, message = UNSAVABLE[name]
+    doc = copy.deepcopy(flown[1])
+    change(doc)
+    failure = decode(json.dumps(doc).encode())
+    assert isinstance(failure, wire.WorkerFailure) and message in failure.message, failure
 
 
 @pytest.mark.parametrize("name", BAD_DOCS)

@@ -4,9 +4,13 @@ A worker of a Dask cluster returns one point's results as UTF-8 JSON text in ``b
 (:func:`encode_run`), never as Python objects: the results entry and the ``solves.csv``
 rows as plain values, each lap trace as a list of floats. The client takes nothing else
 (:func:`decode_run`): a result that is not ``bytes``, not JSON, larger than
-:data:`MAX_PAYLOAD_BYTES`, or that does not match the results schema (keys, types,
-sizes, and the point it was asked for) is refused with one line, and nothing in it is
-turned into an object other than dicts, lists, strings, numbers and float arrays.
+:data:`MAX_PAYLOAD_BYTES`, or that does not match the wire's shape (keys, types, sizes,
+and the point it was asked for) is refused with one line, and nothing in it is turned
+into an object other than dicts, lists, strings, numbers and float arrays. A result of
+the right shape whose entry breaks the rules every reader of ``results.json`` holds a case
+to (:data:`qpbench.results.schema.CASE`, the one check of ``load_results``: a lap time
+below 0, a missing streak, a non-finite number) would make the saved file unreadable: it
+is that point's failure (a :class:`WorkerFailure`, saved as ``crashed``), never saved.
 
 This protects qpbench's own use of what comes back. Dask's protocol deserialises its
 messages itself (with pickle, for task errors among others) before qpbench sees them, so a
@@ -24,6 +28,7 @@ import numpy as np
 from qpbench.errors import ResultsError
 from qpbench.measure.record import SolveRecord
 from qpbench.results.files import json_default
+from qpbench.results.schema import CASE, SchemaError, check
 from qpbench.run.cases import Case
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun
 from qpbench.untrusted import shown
@@ -85,6 +90,8 @@ def decode_run(blob: object, point_id: str, case: Case,
         return _decoded(blob, point_id, case, params)
     except RecursionError:  # json's own limit, on a hostile nesting
         why = "nested too deep for JSON"
+    except _Unsavable as exc:  # the point's answer, not the cluster, is at fault
+        return WorkerFailure(f"refused its answer: {exc}")
     except _Refused as exc:
         why = str(exc)
     raise ResultsError(f"refused what the Dask cluster returned for point {point_id}: {why}")
@@ -105,6 +112,10 @@ def _decoded(blob: object, point_id: str, case: Case,
 
 class _Refused(Exception):
     """What is wrong with a worker's result."""
+
+
+class _Unsavable(_Refused):
+    """A well-formed result for the point whose entry ``results.json`` could not hold."""
 
 
 def _expect(condition: bool, what: str) -> None:
@@ -164,7 +175,11 @@ def _entry(entry: Any, point_id: str, case: Case, params: dict[str, Any]) -> dic
     try:  # what results.json can hold: no NaN, no nesting past what JSON writers take
         json.dumps(entry, allow_nan=False)
     except (ValueError, RecursionError):
-        raise _Refused("the entry holds non-finite numbers or is nested too deep") from None
+        raise _Unsavable("the entry holds non-finite numbers or is nested too deep") from None
+    try:  # the rules every reader of results.json holds a case to (load_results)
+        check(entry, CASE, "entry")
+    except SchemaError as exc:
+        raise _Unsavable(str(exc)) from None
     return entry
 
 
@@ -182,7 +197,7 @@ def _solves(solves: Any) -> None:
         values = solves.get(name)
         _expect(isinstance(values, dict), f"solves {shown(name)}")
         for key in SUMMARY_KEYS:
-            _expect(values.get(key, ...) is None or _is(values[key], NUMBER),
+            _expect(values.get(key) is None or _is(values[key], NUMBER),  # absent: the schema's
                     f"solves {shown(name)} {shown(key)}")
 
 
