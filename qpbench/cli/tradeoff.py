@@ -132,8 +132,10 @@ def merge(args: argparse.Namespace, argv: list[str]) -> int:
         check_fresh(args.out, args.overwrite, ("solves.csv", "laps.npz"))  # tables or none
         writer = merge_tradeoffs(parts, args.out, argv, args.across_machines)
         info = writer.meta["tradeoff"]
+        left = sum(part["left_out"] for part in info["parts"])
+        aside = f"; {left} case(s) of no part's grid left out" if left else ""
         print(f"merged {len(writer.cases)} of the united grid's {info['points']} points into "
-              f"{writer.results_path} (tables: {info['tables']})")
+              f"{writer.results_path} (tables: {info['tables']}{aside})")
         print(f"report: {write_tradeoff_report(args.out)}")
     return 0
 

@@ -30,7 +30,7 @@ from qpbench.control.receding import ON_FAILURE
 from qpbench.control.scenario import CONSTRAINTS
 from qpbench.errors import ConfigError, UsageError
 from qpbench.run.cases import DEFAULTS, Case
-from qpbench.run.sweep_file import MAX_GRID_POINTS, Point
+from qpbench.run.sweep_file import GRID_LIMITS, MAX_GRID_POINTS, Point
 from qpbench.solvers import available, backend_class, resolve
 from qpbench.solvers.profiles import (
     BUDGET_UNITS,
@@ -147,11 +147,11 @@ class TradeoffSpec:
         _among(self.forms, FORMS, "QP form")
         _among(self.ladders, LADDERS, "ladder")
         _among((self.on_failure,), ON_FAILURE, "on-failure choice")
-        for name in ("laps", "horizon", "safe_set_points"):
-            if isinstance(getattr(self, name), bool) or not isinstance(getattr(self, name), int) \
-                    or getattr(self, name) < 1:
-                raise ConfigError(f"a tradeoff's {name} must be a whole number of at least 1, "
-                                  f"got {getattr(self, name)!r}")
+        for name in ("laps", "horizon", "safe_set_points"):  # a sweep's limits, stored or not
+            value, most = getattr(self, name), GRID_LIMITS[name]
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= most:
+                raise ConfigError(f"a tradeoff's {name} must be a whole number from 1 to "
+                                  f"{most}, got {repr(value)[:40]}")
 
     @property
     def most_points(self) -> int:

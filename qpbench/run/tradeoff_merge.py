@@ -67,8 +67,10 @@ def merge_tradeoffs(parts: list[Path], out: Path, argv: list[str],
         _check_versions(docs[:number], docs[number], parts[number])
     union = _union(specs)
     points = plan_points(union)
-    cases, taken = _cases(docs, parts)
-    writer = ResultsWriter(out, _meta(docs, parts, union, points, taken, argv), SOLVES_COLUMNS)
+    grids = [{p.id for p in plan_points(spec)} for spec in specs]
+    cases, taken = _cases(docs, parts, grids)
+    writer = ResultsWriter(out, _meta(docs, parts, union, points, taken, grids, argv),
+                           SOLVES_COLUMNS)
     cpus = sorted({str(doc["meta"]["machine"]["cpu"]) for doc in docs})
     if len({_machine(doc["meta"]) for doc in docs}) > 1:
         writer.meta["tradeoff"]["across_machines"] = _shared_calls(docs)
@@ -157,12 +159,19 @@ def _union(specs: list[TradeoffSpec]) -> TradeoffSpec:
         **{name: getattr(first, name) for name in AGREE})
 
 
-def _cases(docs: list[dict[str, Any]],
-           parts: list[Path]) -> tuple[list[dict[str, Any]], list[set[str]]]:
-    """Every point once, in the parts' order, and the ids each part gives."""
+def _cases(docs: list[dict[str, Any]], parts: list[Path],
+           grids: list[set[str]]) -> tuple[list[dict[str, Any]], list[set[str]]]:
+    """Every point once, in the parts' order, and the ids each part gives.
+
+    Only the cases that are points of their own part's grid (``grids``, its stored spec's
+    ids) are taken: a case the file holds beside them (edited in, or another command's)
+    is none of the map's, and each part's count of them is recorded (``left_out``).
+    """
     kept: dict[str, tuple[dict[str, Any], Path, int]] = {}
     for number, (doc, part) in enumerate(zip(docs, parts, strict=True)):
         for case in doc["cases"]:
+            if case["id"] not in grids[number]:
+                continue
             held = kept.get(case["id"])
             if held is None or _check_same(held[0], held[1], case, part):
                 kept[case["id"]] = (case, part, number)
@@ -198,7 +207,8 @@ def _reach(case: dict[str, Any]) -> tuple[bool, int]:
 
 
 def _meta(docs: list[dict[str, Any]], parts: list[Path], union: TradeoffSpec,
-          points: list[Any], taken: list[set[str]], argv: list[str]) -> dict[str, Any]:
+          points: list[Any], taken: list[set[str]], grids: list[set[str]],
+          argv: list[str]) -> dict[str, Any]:
     """The first part's metadata, with the union's grid and where each point came from."""
     meta = copy.deepcopy(docs[0]["meta"])
     commits = {doc["meta"].get("qpbench_commit") for doc in docs}
@@ -212,8 +222,9 @@ def _meta(docs: list[dict[str, Any]], parts: list[Path], union: TradeoffSpec,
                 ran_on=f"{len(parts)} merged runs",
                 parallel_load=any(doc["meta"]["tradeoff"].get("parallel_load", True)
                                   for doc in docs),
-                parts=[_part(doc, part, ids) for doc, part, ids in zip(docs, parts, taken,
-                                                                       strict=True)])
+                parts=[_part(doc, part, ids, sum(c["id"] not in grid for c in doc["cases"]))
+                       for doc, part, ids, grid in zip(docs, parts, taken, grids,
+                                                       strict=True)])
     return meta
 
 
@@ -230,12 +241,12 @@ def _shared_calls(docs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{"id": point, "median_call_ms": by} for point, by in calls.items() if len(by) > 1]
 
 
-def _part(doc: dict[str, Any], part: Path, ids: set[str]) -> dict[str, Any]:
+def _part(doc: dict[str, Any], part: Path, ids: set[str], left_out: int) -> dict[str, Any]:
     meta = doc["meta"]
     return {"dir": str(part), "command": meta.get("command"), "machine": _machine(meta),
             "qpbench_commit": meta.get("qpbench_commit"), "start_time": meta.get("start_time"),
             "ran_on": _text(meta["tradeoff"].get("ran_on")), "points": len(ids),
-            "cases": sorted(ids)}
+            "cases": sorted(ids), "left_out": left_out}
 
 
 def _text(value: Any) -> str | None:
