@@ -16,6 +16,7 @@ random examples each time, and renders every figure.
 """
 
 import gzip
+import importlib.util
 import json
 import os
 import shutil
@@ -36,6 +37,7 @@ from mutations import (
 )
 from support import LOOP, record_small_trace, stderr_extras
 
+from qpbench.cli import optimal as cli_optimal
 from qpbench.cli import runner
 from qpbench.cli.main import main
 from qpbench.measure.trace_check import META as TRACE_META
@@ -51,6 +53,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 DATA = Path(__file__).parent / "data" / "small-run"
+casadi_found = importlib.util.find_spec("casadi") is not None
 SOAK = "QPBENCH_FUZZ_EXAMPLES" in os.environ
 FUZZ = settings(max_examples=int(os.environ.get("QPBENCH_FUZZ_EXAMPLES", "25")),
                 deadline=None, database=None, derandomize=not SOAK, print_blob=True,
@@ -104,6 +107,7 @@ def resume_stops(monkeypatch):
     monkeypatch.setattr(runner, "World", lambda *args: None)
     monkeypatch.setattr(runner, "_fly", planned)
     monkeypatch.setattr(sweep, "execute", planned)  # a stored command may name a sweep
+    monkeypatch.setattr(cli_optimal, "optimal_lap", planned)  # optimal --from reads, then
 
 
 def run(capsys, argv, allowed=(0, 2)):
@@ -143,6 +147,8 @@ def check_report(capsys, name, raw, compare=False, also=None):
     try:
         run(capsys, ["report", str(out / "run")])
         run(capsys, ["--resume", str(out / "run")])
+        if name in ("results.json", "laps.npz") and casadi_found:  # its start lap's files
+            run(capsys, ["optimal", "--from", str(out / "run"), "--out", str(out / "o.npz")])
         if compare:
             run(capsys, ["compare", str(out / "run"), str(DATA), "--no-timing"], (0, 1, 2))
             run(capsys, ["compare", str(DATA), str(out / "run" / name)], (0, 1, 2))
@@ -298,4 +304,5 @@ def test_tradeoff_files(capsys, monkeypatch, tradeoff_parts, data):
         run(capsys, ["merge", a, b, "--out", str(Path(tmp) / "m")])
         run(capsys, ["merge", a, b, "--out", str(Path(tmp) / "m2"), "--across-machines"])
         run(capsys, ["report", b])
+        run(capsys, ["tradeoff", "--resume", b])
         run(capsys, ["tradeoff", "--resume", b])
