@@ -69,6 +69,10 @@ def best_lmpc_lap(run_dir: Path, world: World) -> Reference:
     if position is None or s is None or position.ndim != 2 or position.shape[1] != 3 \
             or s.shape != (len(position),) or len(s) < 2:
         raise ResultsError(f"{shown(path)} lacks the positions of lap {number} of {case_id!r}")
+    if position.dtype.kind not in "iuf" or s.dtype.kind not in "iuf" \
+            or not (np.isfinite(position).all() and np.isfinite(s).all()):
+        raise ResultsError(f"{shown(path)}: the positions of lap {number} of {case_id!r} are "
+                           "not all finite numbers (IPOPT would start from them)")
     unwrapped = np.unwrap(s, period=world.waypoints.length)
     return _from_positions(position, unwrapped - unwrapped[0], world.model,
                            f"{run_dir}: {case_id} lap {number}")
