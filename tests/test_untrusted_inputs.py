@@ -200,7 +200,7 @@ def test_a_track_named_dot_dot_is_drawn_in_the_working_directory(tmp_path, capsy
     (tmp_path / "evil.toml").write_text(LOOP.replace('name = "loop"', 'name = "../x"'))
     monkeypatch.chdir(work)
     assert main(["track", str(tmp_path / "evil.toml")]) == 0
-    assert "drawn in x.png" in capsys.readouterr().out
+    assert "drawn in 'x.png' (in the current directory" in capsys.readouterr().out
     assert sorted(p.name for p in tmp_path.iterdir()) == ["evil.toml", "work"]
     assert [p.name for p in work.iterdir()] == ["x.png"]
 
