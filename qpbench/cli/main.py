@@ -45,6 +45,11 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str] | None) -> int:
     argv = _with_default_command(list(sys.argv[1:] if argv is None else argv))
     parser = build_parser()
+    nul = next((a for a in argv if "\x00" in a), None)
+    if nul is not None:  # no path holds one, and the system refuses it (a ValueError)
+        print(f"qpbench: error: the argument {shown(nul)} holds a NUL character",
+              file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stderr)
     if hasattr(sys.stdout, "reconfigure"):  # a line as soon as a case ends, even in a pipe
@@ -139,7 +144,10 @@ def _resumed(parser: argparse.ArgumentParser, argv: list[str], out: Path) -> arg
         raise UsageError(f"--resume DIR takes no other options (got {' '.join(others)}): "
                              "the run goes on with its own")
     meta = load_results(out).get("meta")
-    args = parser.parse_args([*_stored_run(out, meta), "--out", str(out)])
+    stored = _stored_run(out, meta)
+    if any("\x00" in a for a in stored):
+        raise UsageError(f"the run in {shown(out)} stores a command holding a NUL character")
+    args = parser.parse_args([*stored, "--out", str(out)])
     args.resume, args.overwrite = out, False
     args.track = stored_track_file(meta, args.track) or args.track  # from any directory
     args.plant_file = _stored_plant_file(meta, args.plant_file)
