@@ -1,7 +1,9 @@
-r"""The time-optimal lap of a track: the fewest steps of the paper's model that finish it.
+r"""The time-optimal lap of a track: the fewest steps of a vehicle that finish it.
 
-Lap time is counted as every LMPC lap is (steps x 0.05 s, the paper's convention) and the
-model is stepped at its own period, so the minimum time is an integer number of steps.
+The vehicle is the paper's affine model or the nonlinear plant, each within its own boxes
+(:mod:`qpbench.control.optimal_dynamics`). Lap time is counted as every LMPC lap is (steps
+x 0.05 s, the paper's convention) and the vehicle is stepped at its own period, so the
+minimum time is an integer number of steps.
 :func:`fastest_lap` searches it with the maximum-progress NLPs of
 :mod:`qpbench.control.optimal_nlp`: a step count N *reaches* when its maximal progress is at
 least the track length. It starts at the reference lap's own step count (the best LMPC lap,
@@ -10,10 +12,11 @@ the greedy lap (the most progress at every step) is solved first, from the prefi
 shortest lap found so far; the first step where it passes the finish is a shorter lap, and
 the search goes on one step below it. When the greedy lap falls short, the maximum of the
 final progress decides; when that falls short too, N + 1 is the answer. What it finds is
-a *locally* optimal lap of the same model, input bounds, state box and tube (not
+a *locally* optimal lap of the same vehicle, input bounds, state box and tube (not
 relaxed): IPOPT's answer of a non-convex problem.
-:func:`check_lap` judges the answer independently: the model's defects, the boxes, and the
-exact track coordinates of every state (the simulation's projection, not the NLP's spline).
+:func:`check_lap` judges the answer independently: the vehicle's defects (its own numeric
+step), its boxes, and the exact track coordinates of every state (the simulation's
+projection, not the NLP's spline).
 """
 
 from __future__ import annotations
@@ -26,9 +29,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from qpbench.control.optimal_dynamics import LapDynamics, Vehicle, lap_dynamics
 from qpbench.control.optimal_nlp import OBJECTIVES, SOLVED, Attempt, MaxProgress
 from qpbench.errors import ConfigError
-from qpbench.world.drone import DT, INPUT_BOUND, N_STATES, POSITION, STATE_BOUND, DroneModel
+from qpbench.world.drone import DT, N_STATES, POSITION
 from qpbench.world.waypoints import Waypoints
 
 log = logging.getLogger(__name__)
@@ -107,16 +111,16 @@ class OptimalLap:
 
 
 def fastest_lap(
-    model: DroneModel, waypoints: Waypoints, reference: Reference,
+    vehicle: Vehicle | LapDynamics, waypoints: Waypoints, reference: Reference,
     on_solve: Callable[[Solve], None] | None = None, max_solves: int = MAX_SOLVES,
 ) -> OptimalLap:
-    """Search the fewest steps that finish the lap (the module's recipe)."""
+    """Search the fewest steps that finish the lap (the module's recipe) on ``vehicle``."""
     length = waypoints.length
     solves: list[Solve] = []
     best: Attempt | None = None
     steps = reference.steps
     while len(solves) < max_solves and steps >= 1:
-        attempt = _reach(model, waypoints, steps, best, reference, solves, on_solve)
+        attempt = _reach(vehicle, waypoints, steps, best, reference, solves, on_solve)
         finish = attempt.finish(length)
         if finish is None and best is not None:
             return OptimalLap(best, solves, steps)
@@ -134,7 +138,7 @@ def fastest_lap(
     return OptimalLap(best, solves, None)
 
 
-def _reach(model: DroneModel, waypoints: Waypoints, steps: int, best: Attempt | None,
+def _reach(vehicle: Vehicle | LapDynamics, waypoints: Waypoints, steps: int, best: Attempt | None,
            reference: Reference, solves: list[Solve],
            on_solve: Callable[[Solve], None] | None) -> Attempt:
     """Whether ``steps`` steps reach: the greedy lap first, then the final-progress one.
@@ -148,7 +152,7 @@ def _reach(model: DroneModel, waypoints: Waypoints, steps: int, best: Attempt | 
         guess = reference.guess(steps)
     for objective in OBJECTIVES[::-1]:  # "sum", then "final"
         start = time.perf_counter()
-        attempt = MaxProgress(model, waypoints, steps, objective=objective).solve(*guess)
+        attempt = MaxProgress(vehicle, waypoints, steps, objective=objective).solve(*guess)
         solve = Solve(steps, objective, attempt.progress, attempt.status, attempt.iterations,
                       time.perf_counter() - start)
         solves.append(solve)
@@ -167,10 +171,11 @@ class LapCheck:
     """How far a lap is from the model and its constraints (0 where it holds them)."""
 
     defect: float
-    """Largest ``|x_{k+1} - (A x_k + B u_k + C)|``, with ``|x_0|`` (the start at rest)."""
+    """Largest ``|x_{k+1} - f(x_k, u_k)|``, with ``|x_0|`` (the start at rest)."""
     input_excess: float
-    """Largest ``|u| - bound`` beyond 0."""
+    """Largest distance of an input outside its bounds."""
     state_excess: float
+    """Largest distance of a state outside its box."""
     tube_excess_m: float
     """Largest distance outside the true tube, by the exact track coordinates."""
     finish_step: int | None
@@ -182,10 +187,15 @@ class LapCheck:
         return max(self.defect, self.input_excess, self.state_excess, self.tube_excess_m)
 
 
-def check_lap(model: DroneModel, waypoints: Waypoints, x: np.ndarray,
+def check_lap(vehicle: Vehicle | LapDynamics, waypoints: Waypoints, x: np.ndarray,
               u: np.ndarray) -> LapCheck:
-    """Judge a lap of states ``x`` (n + 1, 10) and inputs ``u`` (n, 3) independently."""
-    step = x[:-1] @ model.A.T + u @ model.B.T + model.C
+    """Judge a lap of states ``x`` (n + 1, 10) and inputs ``u`` (n, 3) independently.
+
+    The step is ``vehicle``'s own (the model's matrices, the plant's
+    :meth:`~qpbench.world.plant.NonlinearPlant.step`) and the boxes are its bounds.
+    """
+    dynamics = lap_dynamics(vehicle)
+    step, boxes = dynamics.step_rows(x[:-1], u), dynamics.bounds
     defect = max(float(np.abs(x[1:] - step).max(initial=0.0)), float(np.abs(x[0]).max()))
     positions = np.ascontiguousarray(x[:, POSITION])
     coords = waypoints.project(positions)
@@ -195,8 +205,13 @@ def check_lap(model: DroneModel, waypoints: Waypoints, x: np.ndarray,
     reached = np.flatnonzero(progress >= waypoints.length)
     return LapCheck(
         defect=defect,
-        input_excess=float(np.maximum(np.abs(u) - INPUT_BOUND, 0.0).max(initial=0.0)),
-        state_excess=float(np.maximum(np.abs(x) - STATE_BOUND, 0.0).max(initial=0.0)),
+        input_excess=_excess(u, boxes.u_lo, boxes.u_hi),
+        state_excess=_excess(x, boxes.x_lo, boxes.x_hi),
         tube_excess_m=float(outside),
         finish_step=int(reached[0]) if len(reached) else None,
     )
+
+
+def _excess(values: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """The largest distance of a row of ``values`` outside the box ``[lo, hi]`` (0 inside)."""
+    return float(np.maximum(np.maximum(values - hi, lo - values), 0.0).max(initial=0.0))

@@ -1,14 +1,18 @@
 r"""The time-optimal lap at a fixed step count: a direct NLP with CasADi and IPOPT.
 
-The model is the paper's discrete affine one, stepped at its own period (lap time is
-steps x 0.05 s, as every LMPC lap is counted), so minimum time is an integer: the fewest
-steps N whose lap reaches the finish. For one N this module solves the *maximum-progress*
-problem
+The model is a discrete one, stepped at its own period (lap time is steps x 0.05 s, as
+every LMPC lap is counted), so minimum time is an integer: the fewest steps N whose lap
+reaches the finish. The step ``f`` and the boxes are the vehicle's
+(:mod:`qpbench.control.optimal_dynamics`): the paper's affine model
+:math:`f(x, u) = A x + B u + C` with its state box and input bounds, or the nonlinear
+plant's own step with its tilt, tilt-rate and thrust bounds. For one N this module solves
+the *maximum-progress* problem
 
 .. math::
 
     \max_{x, u, s} \; s_N \quad \text{s.t.} \quad x_0 = 0,\;
-    x_{k+1} = A x_k + B u_k + C,\; |u_k| \le \bar u,\; |x_k| \le \bar x,
+    x_{k+1} = f(x_k, u_k),\; \underline u \le u_k \le \bar u,\;
+    \underline x \le x_k \le \bar x,
 
     e_s(s_k)^\top (p_k - c(s_k)) = 0,\;
     |e_l(s_k)^\top (p_k - c(s_k))| \le b_l - m,\;
@@ -19,8 +23,9 @@ the position :math:`p_k` onto the centreline :math:`c`, and the other two keep t
 inside the true tube (half-width and half-height, not relaxed, no slack), ``m`` metres
 inside it to cover the centreline spline's own error. A lap of N steps exists exactly when
 the maximum reaches the track length; :mod:`qpbench.control.optimal` searches N.
-The problem is not convex (the tube of a curved track is not), so IPOPT finds a locally
-optimal lap of the same model and constraints, not a certified global one.
+The problem is not convex (the tube of a curved track is not, nor is the nonlinear
+plant's step), so IPOPT finds a locally optimal lap of the same model and constraints, not
+a certified global one.
 """
 
 from __future__ import annotations
@@ -29,10 +34,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
+from qpbench.control.optimal_dynamics import LapDynamics, Vehicle, casadi_module, lap_dynamics
 from qpbench.errors import ConfigError
-from qpbench.world.drone import INPUT_BOUND, N_INPUTS, N_STATES, POSITION, STATE_BOUND, DroneModel
+from qpbench.world.drone import N_INPUTS, N_STATES, POSITION
 from qpbench.world.waypoints import Waypoints
 
 ca: Any = None
@@ -44,7 +49,8 @@ SPLINE_MARGIN_M = 1e-4
 the exact coordinates on the bundled tracks, so a lap that holds them holds the true tube."""
 IPOPT_OPTIONS = {"tol": 1e-9, "constr_viol_tol": 1e-9, "max_iter": 3000, "print_level": 0,
                  "sb": "yes", "mu_strategy": "adaptive"}
-"""IPOPT's settings: tight enough that every row holds to 1e-6 after the solve."""
+"""IPOPT's settings: tight enough that every row holds to 1e-6 after the solve. It stops on
+its tolerances or at ``max_iter``, never on a clock."""
 JUNCTION_KNOTS_M = np.array([1e-3, 3e-3, 1e-2, 3e-2])
 """Extra knots either side of each segment's start, where the curvature jumps: the position
 spline smooths the jump over a knot interval, so finer ones there keep it exact."""
@@ -63,14 +69,7 @@ SOLVED = "Solve_Succeeded"
 def require_casadi() -> None:
     """Import CasADi; a one-line error naming the extra when it is not installed."""
     global ca
-    if ca is not None:
-        return
-    try:
-        import casadi
-    except ImportError:
-        raise ConfigError("qpbench optimal needs CasADi: pip install casadi (or, in a "
-                          "qpbench checkout, pip install '.[casadi]')") from None
-    ca = casadi
+    ca = casadi_module()
 
 
 def casadi_version() -> str:
@@ -92,6 +91,9 @@ class Attempt:
     """(N + 1,) the lifted progress along the centreline, m."""
     status: str
     iterations: int
+    drift: float = 0.0
+    """How far IPOPT's states were from the vehicle's flight of the inputs, which ``x`` is
+    when solved (:meth:`~qpbench.control.optimal_dynamics.NonlinearLap.flown`)."""
 
     @property
     def progress(self) -> float:
@@ -106,7 +108,7 @@ class Attempt:
     def prefix(self, steps: int) -> Attempt:
         """The lap's first ``steps`` steps: a lap of its own, as feasible as this one."""
         return Attempt(steps, self.x[: steps + 1], self.u[:steps], self.s[: steps + 1],
-                       self.status, self.iterations)
+                       self.status, self.iterations, self.drift)
 
 
 class CentrelineSpline:
@@ -156,13 +158,16 @@ OBJECTIVES = ("final", "sum")
 class MaxProgress:
     """The maximum-progress NLP of N steps (the module's equations), built once per N.
 
-    ``objective`` ``final`` maximises :math:`s_N`, the module's problem, which decides
-    whether N steps reach the finish; ``sum`` maximises the mean progress over the steps, a
-    greedy lap that gets as far as it can at every step, whose first step past the finish
-    is a short lap when N is too long (where ``final`` leaves the lap free to dawdle).
+    ``vehicle`` is what the lap is flown on: the paper's model (a
+    :class:`~qpbench.world.drone.DroneModel`), the nonlinear plant, or their
+    :data:`~qpbench.control.optimal_dynamics.LapDynamics`, which give the step and the
+    boxes. ``objective`` ``final`` maximises :math:`s_N`, the module's problem, which
+    decides whether N steps reach the finish; ``sum`` maximises the mean progress over the
+    steps, a greedy lap that gets as far as it can at every step, whose first step past the
+    finish is a short lap when N is too long (where ``final`` leaves the lap free to dawdle).
     """
 
-    def __init__(self, model: DroneModel, waypoints: Waypoints, steps: int,
+    def __init__(self, vehicle: Vehicle | LapDynamics, waypoints: Waypoints, steps: int,
                  margin: float = SPLINE_MARGIN_M, objective: str = "final") -> None:
         require_casadi()
         if steps < 1:
@@ -171,11 +176,13 @@ class MaxProgress:
             raise ValueError(f"MaxProgress.objective must be one of {OBJECTIVES}, got "
                              f"{objective!r}")
         self.N, self.bound, self.length = steps, waypoints.bound - margin, waypoints.length
+        self.dynamics = lap_dynamics(vehicle)
         n = steps
         x, u = ca.MX.sym("x", N_STATES, n + 1), ca.MX.sym("u", N_INPUTS, n)
         s = ca.MX.sym("s", 1, n + 1)
         rows = CentrelineSpline(waypoints).track_rows().map(n)(x[list(POSITION), 1:], s[1:])
-        g = ca.vertcat(ca.vec(_dynamics(model, x, u)), ca.vec(rows), ca.vec(ca.diff(s, 1, 1)))
+        defects = self.dynamics.symbolic(x[:, :n], u) - x[:, 1:]
+        g = ca.vertcat(ca.vec(defects), ca.vec(rows), ca.vec(ca.diff(s, 1, 1)))
         z = ca.vertcat(ca.vec(x), ca.vec(u), ca.vec(s))
         self._sizes = (N_STATES * (n + 1), N_INPUTS * n, n + 1)
         f = -s[n] if objective == "final" else -ca.sum2(s) / n
@@ -184,22 +191,27 @@ class MaxProgress:
 
     def _bounds(self) -> dict[str, np.ndarray]:
         """Variable and row bounds: the boxes, x_0 = s_0 = 0, the tube, the step progress."""
-        n = self.N
-        box = np.tile(STATE_BOUND, n + 1)
-        box[:N_STATES] = 0.0  # the lap starts at rest at the origin
-        ubar = np.tile(INPUT_BOUND, n)
+        n, boxes = self.N, self.dynamics.bounds
+        x_lo, x_hi = np.tile(boxes.x_lo, n + 1), np.tile(boxes.x_hi, n + 1)
+        # The lap starts at rest at the origin; IPOPT returns a fixed variable at its lower
+        # bound, -0.0 as the negated symmetric box always gave it (the affine lap's file).
+        x_lo[:N_STATES], x_hi[:N_STATES] = -0.0, 0.0
         s_hi = np.full(n + 1, self.length * (1 + PAST_FINISH))
         s_hi[0] = 0.0
         s_lo = np.full(n + 1, -self.length * PAST_FINISH)
         s_lo[0] = 0.0
         lbg_rows = np.tile([0.0, -self.bound[0], -self.bound[1]], n)
         steps_lo, steps_hi = (np.full(n, v) for v in PROGRESS_STEP_M)
-        return {"lbx": np.r_[-box, -ubar, s_lo], "ubx": np.r_[box, ubar, s_hi],
+        u_lo, u_hi = np.tile(boxes.u_lo, n), np.tile(boxes.u_hi, n)
+        return {"lbx": np.r_[x_lo, u_lo, s_lo], "ubx": np.r_[x_hi, u_hi, s_hi],
                 "lbg": np.r_[np.zeros(N_STATES * n), lbg_rows, steps_lo],
                 "ubg": np.r_[np.zeros(N_STATES * n), -lbg_rows, steps_hi]}
 
     def solve(self, x: np.ndarray, u: np.ndarray, s: np.ndarray) -> Attempt:
-        """Solve from the guess ``(x, u, s)`` of shapes (N + 1, 10), (N, 3), (N + 1,)."""
+        """Solve from the guess ``(x, u, s)`` of shapes (N + 1, 10), (N, 3), (N + 1,).
+
+        Solved, the answer's states are the vehicle's flight of its inputs.
+        """
         n = self.N
         if x.shape != (n + 1, N_STATES) or u.shape != (n, N_INPUTS) or s.shape != (n + 1,):
             raise ValueError(f"MaxProgress.solve: a guess of {n} steps must be ({n + 1}, "
@@ -210,13 +222,9 @@ class MaxProgress:
         z = np.asarray(answer["x"]).ravel()
         nx, nu, _ = self._sizes
         stats = self._solver.stats()
-        return Attempt(n, z[:nx].reshape(n + 1, N_STATES), z[nx : nx + nu].reshape(n, N_INPUTS),
-                       z[nx + nu :], str(stats.get("return_status", "")),
-                       int(stats.get("iter_count", 0)))
+        status = str(stats.get("return_status", ""))
+        x, u = z[:nx].reshape(n + 1, N_STATES), z[nx : nx + nu].reshape(n, N_INPUTS)
+        flown = self.dynamics.flown(x, u) if status == SOLVED else x
+        return Attempt(n, flown, u, z[nx + nu :], status, int(stats.get("iter_count", 0)),
+                       float(np.abs(flown - x).max()))
 
-
-def _dynamics(model: DroneModel, x: Any, u: Any) -> Any:
-    """The defects ``A x_k + B u_k + C - x_{k+1}``, (10, N), with A and B kept sparse."""
-    a, b = (ca.DM(sp.csc_matrix(m)) for m in (model.A, model.B))
-    n = u.shape[1]
-    return ca.mtimes(a, x[:, :n]) + ca.mtimes(b, u) + ca.repmat(ca.DM(model.C), 1, n) - x[:, 1:]

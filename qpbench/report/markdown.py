@@ -57,14 +57,14 @@ def write_report(out: Path) -> Path:
                 else float("nan") for c, t in tables.items()}
     replays = [r for r in (read_replay(out / f"{stem}.json") for stem in REPLAY_STEMS) if r]
     track = _track(meta, cases, out)
-    optimal = read_yardstick(out, track)
+    optimal = read_yardstick(out, track, meta)
     fig_dir = out / "figures"
     try:
         fig_dir.mkdir(exist_ok=True)
     except OSError as exc:
         raise ResultsError(f"cannot create '{fig_dir}': {exc.strerror or exc}") from exc
     drawn = _figures(track, cases, shown, tables, replays, fig_dir,
-                     optimal["lap_time_s"] if optimal else None)
+                     optimal.lap_time_s if optimal else None)
     drawn.update(growth_figures(cases, meta, fig_dir))
     lines = _header(meta) + _summary_table(cases, accuracy) + _settings_section(cases)
     lines += yardstick_section(optimal, cases) + growth_section(cases, meta)
