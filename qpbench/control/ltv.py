@@ -47,9 +47,9 @@ SAFE_SET_DEFAULTS = {"affine": (1, "last"), "ltv": (2, "fastest")}
 on the nonlinear plant. There one lap's K_SS consecutive points span a stretch of track
 whose convex hull holds states the vehicle cannot reach (superposition holds for the
 affine model only), and linearising along the plan adds its own error: on the paper
-track with PIQP the last lap's safe set brought lap 4's 89.95 s back to 94.50 s by lap 10,
-which left the tube by 0.41 m; the last two laps ended at 93.40 s, 0.16 m out; the two
-fastest laps held 90.15 to 90.70 s from lap 4 on, inside the tube."""
+track with PIQP (10 laps) the last lap's safe set brought lap 4's 89.90 s back to 94.65 s
+by lap 10, which left the tube by 0.52 m; the last two laps drifted from 89.75 to 91.80 s,
+inside the tube; the two fastest held 89.75 to 90.55 s from lap 4 on, inside the tube."""
 
 
 class Linearisable(Protocol):
