@@ -35,17 +35,25 @@ from qpbench.run.sweep_file import Point, load_sweep
 from qpbench.run.wire import WorkerFailure, decode_run, encode_failure, encode_run
 from qpbench.world.track_file import load_track
 
+WORLDS_KEPT = 8
+"""The worlds each worker process keeps (and their LQR laps), the most recent first."""
 
-@lru_cache(maxsize=8)
+
+@lru_cache(maxsize=WORLDS_KEPT)
 def _world(track: str, horizon: int, safe_set_points: int, mpc_lead: float) -> World:
     """One world per (track, N, K_SS, MPC's lead) in each worker process."""
     return World(load_track(track), horizon, safe_set_points, mpc_lead=mpc_lead)
 
 
+def world_key(point: Point) -> tuple[str, int, int, float]:
+    """What makes a point's world: its track, N, K_SS and MPC's lead."""
+    lead = MPC_LEAD_M if point.mpc_lead is None else point.mpc_lead
+    return point.track, point.horizon, point.safe_set_points, lead
+
+
 def world_of(point: Point) -> World:
     """The world a point flies in, shared by this worker's points of the same world."""
-    lead = MPC_LEAD_M if point.mpc_lead is None else point.mpc_lead
-    return _world(point.track, point.horizon, point.safe_set_points, lead)
+    return _world(*world_key(point))
 
 
 def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: float | None = None,

@@ -284,12 +284,12 @@ def check_grid(spec: TradeoffSpec) -> None:
 def _point(spec: TradeoffSpec, form: str, constraints: str, solver: str, profile: str,
            axis: str, value: float) -> TradeoffPoint:
     """An LMPC point of the grid."""
-    case = Case("lmpc", solver, _mode(solver), profile, spec.track, constraints, form)
+    case = Case("lmpc", solver, own_mode(solver), profile, spec.track, constraints, form)
     return TradeoffPoint(case, spec.track, spec.horizon, spec.safe_set_points, spec.laps,
                          axis=axis, value=value, form=form)
 
 
-def _mode(solver: str) -> str:
+def own_mode(solver: str) -> str:
     """The mode a solver flies in: ``hot`` where it can, else its warmest."""
     modes = backend_class(solver).capabilities.modes
     return "hot" if "hot" in modes else modes[-1]
