@@ -41,7 +41,7 @@ from qpbench.measure.trace import Trace, load_trace
 from qpbench.results.files import metadata
 from qpbench.results.outdir import Claim, claim
 from qpbench.solvers import SolveResult, Status, backend_class, make_backend
-from qpbench.solvers.forms import replay_form, with_form
+from qpbench.solvers.forms import build_form, replay_form, with_form
 
 REFERENCE_SOLVERS = ("piqp", "clarabel")
 REPLAY_FILES = ("replay.json", "replay.csv")
@@ -92,12 +92,16 @@ def _u0(trace: Trace, z: np.ndarray) -> np.ndarray:
 
 def replay(
     trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
-    settings: dict[str, Any] | None = None, repeats: int = 2,
+    settings: dict[str, Any] | None = None, repeats: int = 2, form: str | None = None,
 ) -> tuple[list[ReplayRow], dict[str, Any]]:
-    """Replay ``trace`` with one backend ``repeats`` times; return its rows and summary."""
+    """Replay ``trace`` with one backend ``repeats`` times; return its rows and summary.
+
+    ``form`` names the QP form the backend is handed (default: the replay's own choice,
+    :func:`~qpbench.solvers.forms.replay_form`).
+    """
     rows: list[ReplayRow] = []
     for repeat in range(repeats):
-        rows.extend(replay_pass(trace, ref, solver, mode, profile, settings, repeat))
+        rows.extend(replay_pass(trace, ref, solver, mode, profile, settings, repeat, form))
     return rows, summarise(rows, repeats)
 
 
@@ -106,11 +110,12 @@ class ReplayPass:
 
     def __init__(
         self, trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
-        settings: dict[str, Any] | None, repeat: int,
+        settings: dict[str, Any] | None, repeat: int, form_name: str | None = None,
     ) -> None:
         self.trace, self.ref, self.repeat = trace, ref, repeat
         self.qp = trace.qp()
-        form = replay_form(backend_class(solver).capabilities.forms, self.qp)
+        form = replay_form(backend_class(solver).capabilities.forms, self.qp) \
+            if form_name is None else build_form(form_name, self.qp)
         native = make_backend(solver, form.qp, mode=mode, profile=profile, settings=settings,
                               form=form.name)
         self.backend = with_form(native, form)  # the sparse form: the backend itself
@@ -138,11 +143,11 @@ class ReplayPass:
 
 def replay_pass(
     trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
-    settings: dict[str, Any] | None, repeat: int,
+    settings: dict[str, Any] | None, repeat: int, form: str | None = None,
 ) -> list[ReplayRow]:
     """Solve every QP of ``trace`` once with a fresh backend, a row each."""
     with collector_paused():
-        return ReplayPass(trace, ref, solver, mode, profile, settings, repeat).solve(
+        return ReplayPass(trace, ref, solver, mode, profile, settings, repeat, form).solve(
             range(len(trace)))
 
 
