@@ -23,6 +23,10 @@ from typing import Any, TypeGuard
 
 import numpy as np
 
+from qpbench.results.budget_rule import closed_loop_ms as call
+from qpbench.results.laps import excursion
+from qpbench.results.laps import flown_last_lap as last_lap
+
 LAP_MARGIN = 0.01
 """Largest share by which a sufficient point's last lap may be slower than the reference's.
 
@@ -42,19 +46,6 @@ PERIOD_MS = 50.0
 Entry = dict[str, Any]
 
 
-def last_lap(entry: Entry | None, laps: int) -> float | None:
-    """The last lap's time of a case that flew all ``laps`` laps and ended ok, else None."""
-    if entry is None or entry["status"] != "ok" or len(entry["laps"]) != laps or \
-            not all(lap.get("completed", True) for lap in entry["laps"]):
-        return None
-    return float(entry["laps"][-1]["lap_time_s"])
-
-
-def excursion(entry: Entry) -> float:
-    """The farthest the drone went outside the tube over the case's laps (0 with none)."""
-    return max((lap["max_track_violation_m"] for lap in entry["laps"]), default=0.0)
-
-
 def sufficient(entry: Entry, reference: float | None, laps: int,
                reference_outside: float = 0.0) -> bool:
     """Whether a point keeps the closed loop within the margins of the reference.
@@ -67,17 +58,6 @@ def sufficient(entry: Entry, reference: float | None, laps: int,
         return False
     return (lap - reference <= LAP_MARGIN * reference
             and excursion(entry) <= reference_outside + TUBE_MARGIN_M)
-
-
-def call(entry: Entry, key: str) -> float | None:
-    """A summary figure (``median``, ``p99``, ``max``) of a point's solver time a step, ms.
-
-    The backend call and the form's work around it (``step_ms``), or the call alone in files
-    without it.
-    """
-    solves = entry["solves"]
-    value = (solves.get("step_ms") or solves.get("call_ms") or {}).get(key)
-    return None if value is None else float(value)
 
 
 def frontier(points: Iterable[tuple[float, bool]], strict_small: bool) -> float | None:

@@ -25,3 +25,16 @@ def finished_times(case: dict[str, Any]) -> list[float]:
 def last_lap_time(case: dict[str, Any]) -> float | None:
     """The case's last lap's time: None with no lap, or where the last did not finish."""
     return lap_time(case["laps"][-1]) if case["laps"] else None
+
+
+def flown_last_lap(entry: dict[str, Any] | None, laps: int) -> float | None:
+    """The last lap's time of a case that flew all ``laps`` laps and ended ok, else None."""
+    if entry is None or entry["status"] != "ok" or len(entry["laps"]) != laps or \
+            not all(lap.get("completed", True) for lap in entry["laps"]):
+        return None
+    return float(entry["laps"][-1]["lap_time_s"])
+
+
+def excursion(entry: dict[str, Any]) -> float:
+    """The farthest the drone went outside the tube over the case's laps (0 with none)."""
+    return max((lap["max_track_violation_m"] for lap in entry["laps"]), default=0.0)
