@@ -61,7 +61,7 @@ def lap_vs_ladder(gs: list[Group], axis: str, path: Path) -> Path:
     ax.set_xlabel("tolerance (loose to tight)" if axis == "tolerance"
                   else "iteration budget per step")
     ax.set_ylabel("last lap (s)")
-    _finish(ax)
+    finish_axes(ax)
     return save_figure(fig, path)
 
 
@@ -89,11 +89,11 @@ def pareto(gs: list[Group], path: Path) -> Path:
     ax.set_xscale("log")
     ax.set_xlabel("p99 backend call (ms)")
     ax.set_ylabel("last lap (s)")
-    _finish(ax)
+    finish_axes(ax)
     return save_figure(fig, path)
 
 
-def _finish(ax: Axes) -> None:
+def finish_axes(ax: Axes) -> None:
     """A grid, plain numbers on the log axis, and a legend when anything was drawn."""
     ax.grid(alpha=0.3, which="both")
     ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
