@@ -13,6 +13,7 @@ from qpbench.errors import QPBenchError, UsageError
 from qpbench.measure.trace import export_qp, load_trace
 from qpbench.report import figures, lap_figures
 from qpbench.report import history as trend
+from qpbench.report.budget import is_budget, write_budget_report
 from qpbench.report.compare import Comparison, Limits, compare, github_benchmark
 from qpbench.report.markdown import write_report
 from qpbench.report.timing_check import find_timing, load_timing
@@ -60,8 +61,9 @@ def _install_hint(name: str) -> str:
 
 
 def report(args: argparse.Namespace) -> int:
-    """``qpbench report DIR`` (a run's report, or a tradeoff's)."""
-    write = write_tradeoff_report if is_tradeoff(args.dir) else write_report
+    """``qpbench report DIR`` (a run's report, a tradeoff's or a budget map's)."""
+    write = write_tradeoff_report if is_tradeoff(args.dir) else \
+        write_budget_report if is_budget(args.dir) else write_report
     print(f"report: {write(args.dir)}")
     return 0
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from qpbench.cli import options as opt
+from qpbench.cli.budget import budget
 from qpbench.cli.commands import COMMANDS
 from qpbench.cli.optimal import optimal_command
 from qpbench.cli.parser import SUBCOMMANDS, build_parser
@@ -72,6 +73,8 @@ def _dispatch(args: argparse.Namespace, argv: list[str]) -> int:
         return tradeoff(args, argv)
     if args.command == "merge":
         return merge(args, argv)
+    if args.command == "budget":
+        return budget(args, argv)
     if args.command == "optimal":
         return optimal_command(args, argv)
     return run_command(args, argv)

@@ -18,6 +18,7 @@ from typing import Any, NoReturn, TypeAlias
 from qpbench import __version__
 from qpbench.cli import optimal
 from qpbench.cli import options as opt
+from qpbench.cli.budget import add_budget
 from qpbench.cli.texts import DESCRIPTION, EPILOG, RUN_DESCRIPTION, RUN_EPILOG
 from qpbench.cli.tradeoff import add_merge, add_tradeoff
 from qpbench.control.mpc import MPC_LEAD_M
@@ -29,7 +30,7 @@ from qpbench.solvers import MODES, PROFILES
 from qpbench.world.sim import LapLimits
 
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "history", "track",
-               "sweep", "tradeoff", "merge", "optimal")
+               "sweep", "tradeoff", "merge", "optimal", "budget")
 """The subcommands; any other first argument is an option of ``run``, the default."""
 MAX_HORIZON = 1000
 """The longest horizon: 50 s ahead (the paper's is 30 steps, 1.5 s); far longer ones
@@ -81,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
                 _add_compare, _add_history, _add_export, optimal.add_parser):
         add(sub)
     add_tradeoff(sub, _jobs())
+    add_budget(sub, _jobs())
     add_merge(sub)
     return parser
 

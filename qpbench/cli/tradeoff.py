@@ -79,20 +79,23 @@ def add_tradeoff(sub: Any, jobs: Any) -> None:
     tr.add_argument("--quick", action="store_true",
                     help=f"the CI preset: track {QUICK['track']}, {QUICK['laps']} laps, short "
                          "ladders (options given win)")
-    _add_execution(tr, jobs)
+    add_execution(tr, jobs, "a solver setting the ladders leave alone, repeatable", OUT)
 
 
-def _add_execution(tr: argparse.ArgumentParser, jobs: Any) -> None:
-    """Where the points fly, and where the results go."""
+def add_execution(tr: argparse.ArgumentParser, jobs: Any, set_help: str, out: Path) -> None:
+    """Where a grid's points fly, and where the results go (``tradeoff``, ``budget``).
+
+    ``set_help`` says what ``--set`` may set; ``out`` is the default ``--out``.
+    """
     tr.add_argument("--jobs", type=jobs, default=2, help="local worker processes (default 2)")
     tr.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="a Dask distributed scheduler, tcp://HOST:PORT, instead of local jobs")
     tr.add_argument("--set", action="append", default=None, metavar="SOLVER.KEY=VALUE",
-                    help="a solver setting the ladders leave alone, repeatable")
+                    help=set_help)
     tr.add_argument("--out", type=Path, default=None,
-                    help=f"output directory (default ./{OUT})")
+                    help=f"output directory (default ./{out})")
     tr.add_argument("--resume", type=Path, default=None, metavar="DIR",
-                    help="finish the interrupted tradeoff in DIR, keeping its finished points")
+                    help="finish the interrupted grid in DIR, keeping its finished points")
     tr.add_argument("--overwrite", action="store_true", help="replace results in --out")
     tr.add_argument("--case-timeout", type=opt.timeout_s, default=DEFAULTS.case_timeout_s,
                     metavar="S", help="wall-clock limit of one point on the local pool")
