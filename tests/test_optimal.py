@@ -94,6 +94,17 @@ def test_the_fastest_lap_of_the_loop_is_checked_and_minimal(loop):
     assert lap.unreached == lap.steps - 1  # one step fewer does not reach the finish
 
 
+@pytest.mark.slow
+def test_a_lap_kept_inside_a_margin_keeps_it_and_is_no_faster(loop):
+    ref = _reference(loop)
+    free = fastest_lap(loop.model, loop.waypoints, ref)
+    kept = fastest_lap(loop.model, loop.waypoints, ref, margin_m=0.5)
+    coords = loop.waypoints.project(np.ascontiguousarray(kept.attempt.x[:, POSITION]))
+    assert np.max(np.abs(coords.e_l)) <= loop.waypoints.bound[0] - 0.5 + 1e-6
+    assert np.max(np.abs(coords.e_n)) <= loop.waypoints.bound[1] - 0.5 + 1e-6
+    assert kept.steps >= free.steps
+
+
 def _arrays(steps):
     return {"position": np.zeros((steps + 1, 3)), "s": np.zeros(steps + 1),
             "e_l": np.zeros(steps + 1), "e_n": np.zeros(steps + 1), "speed": np.zeros(steps),

@@ -8,7 +8,7 @@ from typing import Any
 
 from qpbench.cli import options as opt
 from qpbench.control.optimal import Reference, Solve
-from qpbench.control.scenario import World
+from qpbench.control.scenario import CONSTRAINTS, SAFE_MARGIN_M, ConstraintForm, World
 from qpbench.errors import UsageError
 from qpbench.results.files import load_results
 from qpbench.results.optimal_file import FILE_NAME
@@ -53,6 +53,9 @@ def add_parser(sub: Any) -> None:
     opt_.add_argument("--out", type=Path, default=None, metavar="FILE",
                       help=f"the lap's file (default DIR/{FILE_NAME} with --from, where the "
                            f"report finds it, else ./{FILE_NAME})")
+    opt_.add_argument("--constraints", choices=CONSTRAINTS, default="paper",
+                      help="the tube the lap keeps to: paper (the true tube, default) or safe "
+                           f"({SAFE_MARGIN_M:g} m inside it, where the safe form flies)")
     opt_.add_argument("--overwrite", action="store_true", help="replace the file if it exists")
 
 
@@ -67,11 +70,13 @@ def optimal_command(args: argparse.Namespace, argv: list[str]) -> int:
     world = World(track, plant=plant)
     reference = _reference(args, world)
     print(f"start: {reference.source}, {reference.steps} steps")
-    lap, check = optimal_lap(world, reference, _show)
-    save_optimal(out, world, lap, check, reference, ["qpbench", *argv])
+    margin = ConstraintForm.named(args.constraints).margin
+    lap, check = optimal_lap(world, reference, _show, margin)
+    save_optimal(out, world, lap, check, reference, ["qpbench", *argv], margin)
     fewest = (f"{lap.unreached} do not reach" if lap.unreached is not None
               else "not shown to be the fewest")
-    on = "" if plant is None else f" on the {plant.name} plant"
+    on = ("" if plant is None else f" on the {plant.name} plant") + \
+        (f", {margin:g} m inside the tube" if margin else "")
     print(f"optimal lap of '{track.name}'{on}: {lap.lap_time_s:.2f} s ({lap.steps} steps; "
           f"{fewest}), {reference.steps - lap.steps} steps faster than its start")
     print(f"check: model defect {check.defect:.1e}, input excess {check.input_excess:.1e}, "

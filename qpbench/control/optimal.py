@@ -30,7 +30,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qpbench.control.optimal_dynamics import LapDynamics, Vehicle, lap_dynamics
-from qpbench.control.optimal_nlp import OBJECTIVES, SOLVED, Attempt, MaxProgress
+from qpbench.control.optimal_nlp import (
+    OBJECTIVES,
+    SOLVED,
+    SPLINE_MARGIN_M,
+    Attempt,
+    MaxProgress,
+)
 from qpbench.errors import ConfigError
 from qpbench.world.drone import DT, N_STATES, POSITION
 from qpbench.world.waypoints import Waypoints
@@ -113,14 +119,20 @@ class OptimalLap:
 def fastest_lap(
     vehicle: Vehicle | LapDynamics, waypoints: Waypoints, reference: Reference,
     on_solve: Callable[[Solve], None] | None = None, max_solves: int = MAX_SOLVES,
+    margin_m: float = 0.0,
 ) -> OptimalLap:
-    """Search the fewest steps that finish the lap (the module's recipe) on ``vehicle``."""
+    """Search the fewest steps that finish the lap (the module's recipe) on ``vehicle``.
+
+    ``margin_m`` keeps the lap that far inside the tube (the safe form's 0.5 m), beyond
+    the spline's own :data:`~qpbench.control.optimal_nlp.SPLINE_MARGIN_M`.
+    """
     length = waypoints.length
     solves: list[Solve] = []
     best: Attempt | None = None
     steps = reference.steps
     while len(solves) < max_solves and steps >= 1:
-        attempt = _reach(vehicle, waypoints, steps, best, reference, solves, on_solve)
+        attempt = _reach(vehicle, waypoints, steps, best, reference, solves, on_solve,
+                         margin_m)
         finish = attempt.finish(length)
         if finish is None and best is not None:
             return OptimalLap(best, solves, steps)
@@ -140,7 +152,7 @@ def fastest_lap(
 
 def _reach(vehicle: Vehicle | LapDynamics, waypoints: Waypoints, steps: int, best: Attempt | None,
            reference: Reference, solves: list[Solve],
-           on_solve: Callable[[Solve], None] | None) -> Attempt:
+           on_solve: Callable[[Solve], None] | None, margin_m: float = 0.0) -> Attempt:
     """Whether ``steps`` steps reach: the greedy lap first, then the final-progress one.
 
     The greedy lap (``sum``) starts from the best lap's prefix, else from the reference;
@@ -152,7 +164,8 @@ def _reach(vehicle: Vehicle | LapDynamics, waypoints: Waypoints, steps: int, bes
         guess = reference.guess(steps)
     for objective in OBJECTIVES[::-1]:  # "sum", then "final"
         start = time.perf_counter()
-        attempt = MaxProgress(vehicle, waypoints, steps, objective=objective).solve(*guess)
+        attempt = MaxProgress(vehicle, waypoints, steps, SPLINE_MARGIN_M + margin_m,
+                              objective).solve(*guess)
         solve = Solve(steps, objective, attempt.progress, attempt.status, attempt.iterations,
                       time.perf_counter() - start)
         solves.append(solve)

@@ -66,9 +66,11 @@ def yardstick_section(optimal: Yardstick | None, cases: list[dict[str, Any]]) ->
     meta = optimal.meta
     best, check = meta["lap_time_s"], meta.get("check", {})
     lmpc = [c for c in cases if c["controller"] == "lmpc" and c["laps"]]
+    margin = meta.get("tube_margin_m") or 0.0
+    tube = f", kept {margin:g} m inside the tube," if margin else " (not relaxed),"
     lines = ["## The time-optimal lap", "",
-             f"A locally optimal lap of the same {_vehicle(meta)} "
-             f"(not relaxed), found by IPOPT (`qpbench optimal`, {FILE_NAME}): "
+             f"A locally optimal lap of the same {_vehicle(meta)}{tube} "
+             f"found by IPOPT (`qpbench optimal`, {FILE_NAME}): "
              f"**{best:.2f} s** ({meta['steps']} steps; {_fewest(meta)}). Checked "
              f"against the {'model' if meta['plant']['name'] == 'affine' else 'plant'}: "
              f"largest defect "

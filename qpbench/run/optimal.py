@@ -185,13 +185,15 @@ def flown_lmpc_lap(world: World, laps: int = REFERENCE_LAPS,
 
 
 def optimal_lap(world: World, reference: Reference,
-                on_solve: Callable[[Solve], None] | None = None) -> tuple[OptimalLap, LapCheck]:
+                on_solve: Callable[[Solve], None] | None = None,
+                margin_m: float = 0.0) -> tuple[OptimalLap, LapCheck]:
     """The search from ``reference`` on the world's plant, and its check against the same.
 
-    An unchecked lap is an error.
+    An unchecked lap is an error. ``margin_m`` keeps the lap that far inside the tube (a
+    constraint form's margin).
     """
     dynamics = lap_of(world)
-    lap = fastest_lap(dynamics, world.waypoints, reference, on_solve)
+    lap = fastest_lap(dynamics, world.waypoints, reference, on_solve, margin_m=margin_m)
     check = check_lap(dynamics, world.waypoints, lap.attempt.x, lap.attempt.u)
     if check.worst > CHECK_TOL or check.finish_step != lap.steps:
         raise ResultsError(f"the optimal lap of {lap.steps} steps fails its check: {check}")
@@ -202,8 +204,10 @@ def optimal_lap(world: World, reference: Reference,
 
 
 def save_optimal(path: Path, world: World, lap: OptimalLap, check: LapCheck,
-                 reference: Reference, command: list[str]) -> None:
+                 reference: Reference, command: list[str], margin_m: float = 0.0) -> None:
     """Write the lap (:mod:`qpbench.results.optimal_file`) with its search and check.
+
+    ``tube_margin_m`` in its metadata says how far inside the tube it was kept.
 
     Its plant (name and parameters, as a run records its own) and the bounds the lap was
     held to go with it, so that a report sets it only beside laps of the same plant.
@@ -218,6 +222,7 @@ def save_optimal(path: Path, world: World, lap: OptimalLap, check: LapCheck,
     meta: dict[str, Any] = {
         "lap_time_s": round(lap.lap_time_s, 10), "steps": lap.steps,
         "unreached_steps": lap.unreached, "track": world.track.name,
+        "tube_margin_m": margin_m,
         "track_length_m": world.waypoints.length, "reference": reference.source,
         "reference_steps": reference.steps, "check": asdict(check),
         "drift": lap.attempt.drift,
