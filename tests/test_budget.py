@@ -165,7 +165,7 @@ def test_each_solver_and_form_gets_its_own_answer():
     found = {(a.solver, a.form): a for a in answers(cases, 3, 50.0, "closed loop", {})}
     assert found["a", "sparse"].lap_s == 30.0 and found["a", "condensed"].lap_s == 29.0
     assert found["b", "sparse"].entry is None
-    assert "no counted point fits" in found["b", "sparse"].why_none
+    assert "no timed point fits:" in found["b", "sparse"].why_none
     assert "p99 90.0 ms" in found["b", "sparse"].why_none
 
 

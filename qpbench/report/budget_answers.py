@@ -103,8 +103,10 @@ def _why_none(entries: list[Entry], counted: list[Entry], laps: int, source: str
     if not timed:
         return f"none of its {len(counted)} counted points was timed by replay"
     p99, most, entry = min(timed, key=lambda t: max(t[0], t[1] or math.inf))
-    return (f"no counted point fits: the closest, {config(entry)}, has p99 {p99:.1f} ms "
-            f"and max {most:.1f} ms")
+    untimed = len(counted) - len(timed)
+    rest = f" ({untimed} slower counted points not replayed)" if untimed else ""
+    return (f"no timed point fits{rest}: the closest, {config(entry)}, has p99 "
+            f"{p99:.1f} ms and max {most:.1f} ms")
 
 
 SYMBOLS = {"horizon": "N", "safe_set_points": "K_SS", "safe_set_laps": "L"}
