@@ -254,3 +254,17 @@ def test_the_quick_preset_applies_where_no_option_is_given():
     plain = spec()
     assert (plain.track, plain.laps, plain.budget_ms) == ("paper", 30, 50.0)
     assert max(plain.horizons) > 30 and max(plain.safe_set_points) > 60
+
+
+def test_a_noisy_replay_is_said_beside_its_answer_and_the_reason_is_the_first_points():
+    from qpbench.report.budget import replay_warnings
+
+    e = entry(28.0, 80, 90)
+    replays = {e["id"]: {"best_call_ms": {"p99": 5.0, "max": 6.0},
+                         "warning": "repeat medians differ by 65.3% (more than 5%)"}}
+    found = answers([e], 3, 50.0, REPLAY, replays)
+    assert "65.3%" in "\n".join(replay_warnings(found, replays))
+    assert replay_warnings(found, {e["id"]: {**replays[e["id"]], "warning": None}}) == []
+    bad = [entry(25.0, 1, 2, n=n, failed=f, count=100) for n, f in ((10, 7), (20, 9))]
+    (a,) = answers(bad, 3, 50.0, "closed loop", {})
+    assert "e.g. 7 of 100 solves failed" in a.why_none

@@ -74,6 +74,7 @@ def write_budget_report(out: Path) -> Path:
               for m, o in optimal.items()}
     lap_vs_p99(cases, spec["laps"], spec["budget_ms"], source, replays, floors, out / FIGURE)
     lines = (_head(doc) + answer_lines(found, optimal, spec["budget_ms"], source)
+             + replay_warnings(found, replays)
              + knob_lines(cases, spec["laps"])
              + ["## Figure", "", f"![Last lap against p99 call time]({FIGURE})", ""]
              + point_lines(cases, spec["laps"], replays))
@@ -125,6 +126,18 @@ def answer_lines(found: list[Answer], optimal: dict[float, dict[str, Any]], budg
         notes.append(f"No {FILE_NAME} of this track in the directory (`qpbench optimal`, or "
                      "`--optimal FILE`): no gap to the time-optimal lap.")
     return lines + [""] + [*notes, ""] if notes else lines + [""]
+
+
+def replay_warnings(found: list[Answer], replays: dict[str, Any]) -> list[str]:
+    """The answers whose replays warn that their repeats differed (the machine was noisy)."""
+    lines = []
+    for a in found:
+        warning = None if a.entry is None else (replays.get(a.entry["id"]) or {}).get("warning")
+        if warning:
+            lines.append(f"- {a.solver}/{a.form}/{a.constraints}: the replay's {warning}; "
+                         "its best-of-repeats calls are the figures the load moved least, "
+                         "not a quiet machine's.")
+    return [*lines, ""] if lines else []
 
 
 def _gap(a: Answer, optimal: dict[float, dict[str, Any]]) -> tuple[str, str | None]:

@@ -16,6 +16,7 @@ each counted point.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -96,7 +97,7 @@ def _why_none(entries: list[Entry], counted: list[Entry], laps: int, source: str
     """Why a group has no answer, in one phrase."""
     if not counted:
         reasons = [why_not_counted(e, laps) or "" for e in entries]
-        common = max(set(reasons), key=reasons.count)
+        common = Counter(reasons).most_common(1)[0][0]  # ties: the first point's
         return f"none of its {len(entries)} points counts (e.g. {common})"
     timed = [(t.p99_ms, t.max_ms, e) for e in counted
              if (t := timing_of(e, source, replays)) is not None and t.p99_ms is not None]
