@@ -265,6 +265,11 @@ def test_a_noisy_replay_is_said_beside_its_answer_and_the_reason_is_the_first_po
     found = answers([e], 3, 50.0, REPLAY, replays)
     assert "65.3%" in "\n".join(replay_warnings(found, replays))
     assert replay_warnings(found, {e["id"]: {**replays[e["id"]], "warning": None}}) == []
+    dense = entry(28.0, 80, 90, form="condensed")
+    dense["solves"]["form_ms"] = {"p99": 0.42}
+    quiet = {dense["id"]: {"best_call_ms": {"p99": 5.0, "max": 6.0}, "warning": None}}
+    said = replay_warnings(answers([dense], 3, 50.0, REPLAY, quiet), quiet)
+    assert len(said) == 2 and "not the condensed form's own work" in said[0] and "0.42" in said[0]
     bad = [entry(25.0, 1, 2, n=n, failed=f, count=100) for n, f in ((10, 7), (20, 9))]
     (a,) = answers(bad, 3, 50.0, "closed loop", {})
     assert "e.g. 7 of 100 solves failed" in a.why_none

@@ -129,9 +129,18 @@ def answer_lines(found: list[Answer], optimal: dict[float, dict[str, Any]], budg
 
 
 def replay_warnings(found: list[Answer], replays: dict[str, Any]) -> list[str]:
-    """The answers whose replays warn that their repeats differed (the machine was noisy)."""
+    """The answers whose replays warn that their repeats differed (the machine was noisy).
+
+    And those of a form that is not the sparse one: a replay times the backend call alone,
+    without the form's own work (condensing, expanding) that the closed loop's step adds.
+    """
     lines = []
     for a in found:
+        if a.entry is not None and a.form != "sparse" and a.entry["id"] in replays:
+            form_p99 = ((a.entry["solves"].get("form_ms") or {}).get("p99"))
+            shown = "" if form_p99 is None else f" (its closed-loop p99 {form_p99:.2f} ms)"
+            lines.append(f"- {a.solver}/{a.form}/{a.constraints}: the replay times the backend "
+                         f"call alone, not the {a.form} form's own work per step{shown}.")
         warning = None if a.entry is None else (replays.get(a.entry["id"]) or {}).get("warning")
         if warning:
             lines.append(f"- {a.solver}/{a.form}/{a.constraints}: the replay's {warning}; "
