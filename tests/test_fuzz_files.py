@@ -43,7 +43,7 @@ from qpbench.report import figures
 from qpbench.report.inputs import ENTRY_OK, REPLAY
 from qpbench.report.tradeoff import TRADEOFF
 from qpbench.results.schema import RESULTS, Obj
-from qpbench.run import sweep, sweep_file, tradeoff_run
+from qpbench.run import grid_run, sweep, sweep_file
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -279,7 +279,7 @@ TRADEOFF_KEYS = RESULTS_KEYS | spec_keys(TRADEOFF) | {
 def test_tradeoff_files(capsys, monkeypatch, tradeoff_parts, data):
     """A tradeoff's files damaged: its report, its resume and a merge with a sound part."""
     pytest.importorskip("piqp")
-    monkeypatch.setattr(tradeoff_run, "execute", planned)
+    monkeypatch.setattr(grid_run, "execute", planned)
     name = data.draw(st.sampled_from(["results.json", "solves.csv", "laps.npz"]))
     raw = tradeoff_parts["b"][name]
     if name == "results.json":
