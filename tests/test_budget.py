@@ -239,6 +239,16 @@ def test_two_runs_give_the_same_laps_and_a_resumed_map_keeps_its_points(tmp_path
     resumed, again = _laps(out)
     assert again == laps and resumed["cases"][-1]["id"] == gone
     assert resumed["meta"]["budget"]["spec"]["horizons"] == [10, 15]
+    replays = resumed["meta"]["budget"]["replays"]
+    assert replays and all(r["best_call_ms"]["n"] > 0 for r in replays.values())
+    for damage, where in ((lambda d: d["cases"][0]["params"].update(horizon="x"),
+                           "cases[0].params"),
+                          (lambda d: next(iter(d["meta"]["budget"]["replays"].values()))
+                           ["best_call_ms"].update(p99="fast"), "meta.budget.replays")):
+        damaged = json.loads(json.dumps(resumed))
+        damage(damaged)
+        (out / "results.json").write_text(json.dumps(damaged))
+        one_error(capsys, ["report", str(out)], where)
 
 
 def test_the_quick_preset_applies_where_no_option_is_given():

@@ -25,13 +25,20 @@ from qpbench.results.budget_rule import FAILED_SHARE, IN_TUBE_M, closed_loop_ms,
 from qpbench.results.files import atomic_write, load_results
 from qpbench.results.laps import excursion, flown_last_lap
 from qpbench.results.optimal_file import FILE_NAME, read_optimal
-from qpbench.results.schema import Bool, Num, Obj, SchemaError, Str, check
+from qpbench.results.schema import Bool, MapOf, Num, Obj, SchemaError, Str, check
 
 _WHOLE = Num(whole=True, minimum=1)
 BUDGET = Obj({"spec": Obj({"laps": _WHOLE, "track": Str(), "budget_ms": Num(minimum=0)}),
               "points": Num(whole=True, minimum=0), "ran_on": Str(), "parallel_load": Bool()},
              {"timing": Obj({"source": Str(), "why": Str()})})
 """What the report reads of the metadata's ``budget`` entry."""
+_MS = Num(null=True, minimum=0)
+REPLAYS = MapOf(Obj({}, {"best_call_ms": Obj({}, {"p99": _MS, "max": _MS}),
+                         "warning": Str(null=True)}))
+"""What the report reads of each point's replay (``meta.budget.replays``)."""
+POINT = Obj({"horizon": _WHOLE, "safe_set_points": _WHOLE, "safe_set_laps": _WHOLE},
+            {"form": Str()})
+"""What the report reads of a point's ``params``."""
 FIGURE = "figures/budget_lap_p99.png"
 
 
@@ -61,6 +68,10 @@ def write_budget_report(out: Path) -> Path:
         raise ResultsError(f"'{out}' holds no budget map's results")
     try:
         check(doc["meta"]["budget"], BUDGET, "meta.budget")
+        check(doc["meta"]["budget"].get("replays") or {}, REPLAYS, "meta.budget.replays")
+        for number, case in enumerate(doc["cases"]):
+            if case.get("solver"):
+                check(case.get("params"), POINT, f"cases[{number}].params")
     except SchemaError as exc:
         raise ResultsError(f"'{out / 'results.json'}' is damaged: {exc}") from exc
     info = doc["meta"]["budget"]
