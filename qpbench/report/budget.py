@@ -25,6 +25,7 @@ from qpbench.results.budget_rule import FAILED_SHARE, IN_TUBE_M, closed_loop_ms,
 from qpbench.results.files import atomic_write, load_results
 from qpbench.results.laps import excursion, flown_last_lap
 from qpbench.results.optimal_file import FILE_NAME, read_optimal
+from qpbench.results.plant_record import plant_difference, plant_record
 from qpbench.results.schema import Bool, MapOf, Num, Obj, SchemaError, Str, check
 
 _WHOLE = Num(whole=True, minimum=1)
@@ -48,15 +49,16 @@ def is_budget(out: Path) -> bool:
 
 
 def optimal_laps(out: Path, track: str) -> dict[float, dict[str, Any]]:
-    """The time-optimal laps in ``out`` of ``track``, by their tube margin (m).
+    """The time-optimal laps in ``out`` of ``track`` and the affine model, by tube margin (m).
 
-    ``optimal.npz`` without a ``tube_margin_m`` is the true tube's (margin 0).
+    A budget map flies the paper's affine model: a lap of another plant is no floor of its
+    laps. ``optimal.npz`` without a ``tube_margin_m`` is the true tube's (margin 0).
     """
     path = out / FILE_NAME
     if not path.is_file():
         return {}
     meta, _ = read_optimal(path)
-    if meta.get("track") != track:
+    if meta.get("track") != track or plant_difference(meta["plant"], plant_record(None, "")):
         return {}
     return {float(meta.get("tube_margin_m") or 0.0): meta}
 
