@@ -283,3 +283,12 @@ def test_a_noisy_replay_is_said_beside_its_answer_and_the_reason_is_the_first_po
     bad = [entry(25.0, 1, 2, n=n, failed=f, count=100) for n, f in ((10, 7), (20, 9))]
     (a,) = answers(bad, 3, 50.0, "closed loop", {})
     assert "e.g. 7 of 100 solves failed" in a.why_none
+
+
+def test_points_that_do_not_count_are_named_with_why_below_the_spreads():
+    from qpbench.report.budget import knob_lines
+
+    stalled = {**entry(25.0, 1, 2, k=240, status="failed"), "error": "lap 2: stalled"}
+    text = "\n".join(knob_lines([entry(25.0, 1, 2), stalled], 3))
+    assert "do not count" in text and "K_SS = 240" in text and "failed: lap 2: stalled" in text
+    assert "do not count" not in "\n".join(knob_lines([entry(25.0, 1, 2)], 3))

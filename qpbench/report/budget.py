@@ -193,7 +193,26 @@ def knob_lines(cases: list[dict[str, Any]], laps: int) -> list[str]:
               for e in effects]
     return [*lines, "", "A spread is the range of last laps over the knob's values among "
             "counted points that differ in that knob alone; for the laps flown, the lap "
-            "halfway against the last.", ""]
+            "halfway against the last.", "", *uncounted_lines(cases, laps)]
+
+
+def uncounted_lines(cases: list[dict[str, Any]], laps: int) -> list[str]:
+    """The configurations whose points do not count, per solver and form: left out above."""
+    out: dict[str, list[str]] = {}
+    for c in cases:
+        why = why_not_counted(c, laps)
+        if why is not None:
+            key = f"{c['solver']}/{c.get('form') or 'sparse'}/{c['constraints']}"
+            out.setdefault(key, []).append(f"{config(c)} ({_short(why)})")
+    if not out:
+        return []
+    lines = ["Points that do not count, left out of the spreads:", ""]
+    lines += [f"- {key}: {'; '.join(items)}" for key, items in out.items()]
+    return [*lines, ""]
+
+
+def _short(why: str) -> str:
+    return why if len(why) <= 80 else why[:77] + "..."
 
 
 def point_lines(cases: list[dict[str, Any]], laps: int, replays: dict[str, Any]) -> list[str]:

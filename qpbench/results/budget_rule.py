@@ -27,7 +27,8 @@ def why_not_counted(entry: dict[str, Any], laps: int) -> str | None:
     """Why a point does not count (one phrase), or None when it does."""
     if flown_last_lap(entry, laps) is None:
         if entry["status"] != "ok":
-            return f"status {entry['status']}"
+            error = entry.get("error")
+            return f"status {entry['status']}" + (f": {error}" if error else "")
         return f"{len(entry['laps'])} of {laps} laps flown and finished"
     outside = excursion(entry)
     if outside > IN_TUBE_M:
