@@ -292,3 +292,21 @@ def test_points_that_do_not_count_are_named_with_why_below_the_spreads():
     text = "\n".join(knob_lines([entry(25.0, 1, 2), stalled], 3))
     assert "do not count" in text and "K_SS = 240" in text and "failed: lap 2: stalled" in text
     assert "do not count" not in "\n".join(knob_lines([entry(25.0, 1, 2)], 3))
+
+
+@pytest.mark.slow
+def test_a_budget_map_on_a_dask_cluster_flies_the_local_pools_laps(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    pytest.importorskip("piqp")
+    from qpbench.cli.main import main
+
+    argv = TINY[:TINY.index("--jobs")]
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        assert main([*argv, "--scheduler", cluster.scheduler_address,
+                     "--out", str(tmp_path / "dask")]) == 0
+    assert main([*TINY, "--out", str(tmp_path / "local")]) == 0
+    (doc, laps), (_, local) = _laps(tmp_path / "dask"), _laps(tmp_path / "local")
+    assert laps == local and len(laps) == 2
+    assert doc["meta"]["budget"]["parallel_load"] and doc["meta"]["budget"]["timing"][
+        "source"] == REPLAY
