@@ -72,6 +72,17 @@ class BudgetSpec:
             if len(values) > MAX_GRID_VALUES:
                 raise ConfigError(f"a budget map's {name} lists {len(values)} values, at most "
                                   f"{MAX_GRID_VALUES}")
+        self._check_sizes()
+        _check_budget(self.budget_ms)
+        _among(self.constraints, CONSTRAINTS, "constraint form")
+        _among(self.forms, FORMS, "QP form")
+        count = len(self.horizons) * len(self.safe_set_points) * len(self.safe_set_laps) \
+            * len(self.solvers) * len(self.forms) * len(self.constraints)
+        if count > MAX_POINTS:
+            raise ConfigError(f"the grid makes {count} points, more than {MAX_POINTS}")
+
+    def _check_sizes(self) -> None:
+        """Each knob within the sweep file's limits, and the safe set within its most points."""
         _whole("laps", (self.laps,), GRID_LIMITS["laps"])
         _whole("horizons", self.horizons, GRID_LIMITS["horizon"])
         _whole("safe_set_points", self.safe_set_points, GRID_LIMITS["safe_set_points"])
@@ -80,17 +91,6 @@ class BudgetSpec:
             raise ConfigError(f"safe-set laps {max(self.safe_set_laps)} with K_SS "
                               f"{max(self.safe_set_points)} make more than "
                               f"{MAX_SAFE_SET_POINTS} safe-set points")
-        budget = self.budget_ms
-        if isinstance(budget, bool) or not isinstance(budget, (int, float)) or \
-                not (math.isfinite(budget) and 0 < budget <= MAX_BUDGET_MS):
-            raise ConfigError(f"a budget must be a number of ms above 0 and at most "
-                              f"{MAX_BUDGET_MS:g}, got {budget!r}")
-        _among(self.constraints, CONSTRAINTS, "constraint form")
-        _among(self.forms, FORMS, "QP form")
-        count = len(self.horizons) * len(self.safe_set_points) * len(self.safe_set_laps) \
-            * len(self.solvers) * len(self.forms) * len(self.constraints)
-        if count > MAX_POINTS:
-            raise ConfigError(f"the grid makes {count} points, more than {MAX_POINTS}")
 
     def as_data(self) -> dict[str, Any]:
         """The spec as JSON values (the results' ``meta.budget.spec``)."""
@@ -105,6 +105,14 @@ class BudgetSpec:
             return cls(**values)
         except (TypeError, ValueError) as exc:  # ConfigError is a ValueError
             raise ConfigError(f"'{where}' holds no readable budget grid: {exc}") from None
+
+
+def _check_budget(budget: Any) -> None:
+    """A number of ms above 0 and at most :data:`MAX_BUDGET_MS`."""
+    if isinstance(budget, bool) or not isinstance(budget, (int, float)) or \
+            not (math.isfinite(budget) and 0 < budget <= MAX_BUDGET_MS):
+        raise ConfigError(f"a budget must be a number of ms above 0 and at most "
+                          f"{MAX_BUDGET_MS:g}, got {budget!r}")
 
 
 def _whole(name: str, values: tuple[int, ...], most: int) -> None:

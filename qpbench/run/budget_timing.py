@@ -19,7 +19,6 @@ results' metadata as it ends (``meta.budget.replays``), so a resumed map keeps i
 
 from __future__ import annotations
 
-import logging
 import os
 import tempfile
 from collections.abc import Callable
@@ -37,8 +36,6 @@ from qpbench.run.cases import RunOptions
 from qpbench.run.flight import fly_case
 from qpbench.run.replays import REPLAY_LAPS, REPLAY_REPEATS
 from qpbench.run.sweep import world_of
-
-log = logging.getLogger(__name__)
 
 NOISY_LOAD = 0.5
 """Load average per core (one minute, as the grid began) above which the closed-loop
@@ -76,7 +73,7 @@ def time_by_replay(spec: BudgetSpec, points: list[BudgetPoint], writer: ResultsW
     for entry in writer.cases:
         if entry["id"] in by_id:
             groups.setdefault(group_of(entry), []).append(entry)
-    for key, entries in groups.items():
+    for entries in groups.values():
         for entry in ranked(entries, spec.laps)[:MAX_REPLAYS]:
             if entry["id"] not in replays:
                 say(f"replaying {entry['id']} ({REPLAY_REPEATS} repeats) for its timing")
@@ -85,7 +82,6 @@ def time_by_replay(spec: BudgetSpec, points: list[BudgetPoint], writer: ResultsW
             best = replays[entry["id"]].get("best_call_ms") or {}
             if inside(best.get("p99"), best.get("max"), spec.budget_ms):
                 break
-        log.debug("replayed the group %s", "/".join(key))
 
 
 def replay_point(point: BudgetPoint, settings: dict[str, dict[str, Any]]) -> dict[str, Any]:
