@@ -183,5 +183,6 @@ def case_settings(case: Case, options: RunOptions) -> dict[str, Any] | None:
     except QPBenchError:
         return None  # not installed or unknown: the case's status says so
     settings = cls.effective_settings(case.profile or "default",
-                                      options.settings.get(case.solver, {}))
+                                      options.settings.get(case.solver, {}),
+                                      case.form or "sparse")
     return json.loads(json.dumps(settings, default=str))  # plain JSON values, whatever was set

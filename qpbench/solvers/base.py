@@ -136,6 +136,9 @@ class Backend(ABC):
     """Settings every run uses, so that runs are quiet and repeatable."""
     workspace_settings: ClassVar[frozenset[str]] = frozenset()
     """Pinned settings that only this backend's workspace needs (not its generic twin)."""
+    form_pinned: ClassVar[dict[str, dict[str, Any]]] = {}
+    """Settings that follow the form, over :attr:`pinned` (a solver whose practitioner's
+    choice depends on how the QP is posed: PIQP's KKT solver on the stage-wise form)."""
 
     qp: SparseQP
     mode: str = "hot"
@@ -160,14 +163,24 @@ class Backend(ABC):
                               f"stages) and {self.name}'s workspace takes no P in place; run "
                               f"it cold or warm")
         check_profile(self.profile)
-        merged = self.effective_settings(self.profile, self.settings)
+        merged = self.effective_settings(self.profile, self.settings, self.form)
         check_values(self.name, merged, self.settings_object())  # cheap; no solver setup
+        reason = self.form_refuses(self.form, merged)
+        if reason is not None:
+            raise Unsupported(reason)
         self.solver_settings = merged
 
     @classmethod
-    def effective_settings(cls, profile: str, settings: dict[str, Any]) -> dict[str, Any]:
-        """The settings the solver runs with: pinned, then the profile's, then ``settings``."""
-        return {**cls.pinned, **profile_settings(cls.solver, profile), **settings}
+    def effective_settings(cls, profile: str, settings: dict[str, Any],
+                           form: str = "sparse") -> dict[str, Any]:
+        """The settings the solver runs with: pinned, the form's, the profile's, ``settings``."""
+        return {**cls.pinned, **cls.form_pinned.get(form, {}),
+                **profile_settings(cls.solver, profile), **settings}
+
+    @classmethod
+    def form_refuses(cls, form: str, settings: dict[str, Any]) -> str | None:
+        """Why ``settings`` cannot be run on ``form`` (one line), or None when they can."""
+        return None
 
     @property
     def accept_tolerance(self) -> float:

@@ -2,6 +2,10 @@
 
 On the sparse form it is PIQP's ``SparseSolver``; on the condensed form its
 ``DenseSolver`` (dense Cholesky of the small condensed KKT system), with the same modes.
+On the stage-wise form it is the ``SparseSolver`` again, with its KKT solver following
+the form: ``sparse_multistage``, which finds the QP's stage blocks in the variables' order
+and factorises the block-tridiagonal KKT system stage by stage, is the form's default and
+is refused on the other forms (:meth:`PIQPBackend.form_refuses`).
 Both solvers' ``update`` take ``P`` in place (``update(P=...)``, the setup's pattern), so
 hot mode holds on a sequence whose ``P`` changes, as the condensed form of time-varying
 stages does: the step's ``P`` goes in with the rest, and an interior-point method
@@ -44,8 +48,13 @@ class PIQPBackend(Backend):
     package: ClassVar[str] = "piqp"
     extra: ClassVar[str] = ""
     capabilities: ClassVar[Capabilities] = Capabilities(
-        update=frozenset("qluAP"), forms=frozenset({"sparse", "condensed"}))
+        update=frozenset("qluAP"), forms=frozenset({"sparse", "condensed", "stagewise"}))
     pinned: ClassVar[dict[str, Any]] = {"verbose": False, "compute_timings": True}
+    form_pinned: ClassVar[dict[str, dict[str, Any]]] = {
+        "stagewise": {"kkt_solver": "sparse_multistage"}}
+    """The stage-wise form is posed for a structure-exploiting factorisation: its variables in
+    stage order are what ``sparse_multistage`` needs (``--set piqp.kkt_solver=sparse_ldlt``
+    measures the general one on it)."""
 
     @staticmethod
     def version() -> str:
@@ -74,6 +83,25 @@ class PIQPBackend(Backend):
         if status not in ("PIQP_INVALID_SETTINGS", "PIQP_UNSOLVED"):
             return None
         return status if status == "PIQP_INVALID_SETTINGS" else first_line(said.text) or status
+
+    @classmethod
+    def form_refuses(cls, form: str, settings: dict[str, Any]) -> str | None:
+        """``sparse_multistage`` off the stage-wise form; any sparse KKT solver on the condensed.
+
+        Measured, not assumed (LMPC steps of the paper track, both constraint forms): on the
+        sparse form, whose variables are grouped by kind (every state, then every input),
+        ``sparse_multistage`` finds blocks that span the horizon and took 30 to 73 ms a
+        solve where ``sparse_ldlt`` took 2 to 12 ms, the same answers.
+        """
+        kkt = str(settings.get("kkt_solver", "")).rsplit(".", 1)[-1]
+        if form == "condensed" and kkt not in ("", "dense_cholesky"):
+            return (f"piqp's kkt_solver {kkt} is a sparse one: the condensed form runs "
+                    f"PIQP's DenseSolver, whose only KKT solver is dense_cholesky")
+        if form != "stagewise" and kkt.startswith("sparse_multistage"):
+            return (f"piqp's kkt_solver {kkt} exploits stages in the variables' order, which "
+                    f"only the stagewise form has (on the {form} form it found blocks as long "
+                    f"as the horizon: 10 to 20 times sparse_ldlt's solve time)")
+        return None
 
     def _setup(self) -> None:
         if self.form == "condensed":
