@@ -78,7 +78,7 @@ def test_the_list_shows_each_backends_forms(capsys):
     daqp = next(line for line in lines if line.startswith("daqp "))
     piqp = next(line for line in lines if line.startswith("piqp "))
     assert " condensed " in daqp and "sparse" not in daqp.split()
-    assert " sparse,condensed " in piqp
+    assert " sparse,condensed,stagewise " in piqp
 
 
 def test_a_run_from_before_forms_resumes_with_no_form_time():

@@ -158,3 +158,56 @@ def test_the_ltv_models_varying_stages(loop_world):
     for mode in ("hot", "cold"):
         ours = _solve_steps(loop_world, "stagewise", "hpipm", mode=mode)
         np.testing.assert_allclose(ours, reference, rtol=1e-8)
+
+
+def test_every_hpipm_status_is_mapped():
+    """HPIPM's enum hpipm_status, each code to qpbench's status, none left to 'error'."""
+    from qpbench.solvers import hpipm_ as native
+    from qpbench.solvers import hpipm_c
+
+    assert [native._STATUS[code] for code in range(len(hpipm_c.STATUS_NAMES))] == [
+        Status.SOLVED, Status.MAX_ITER, Status.NUMERICAL, Status.NUMERICAL,
+        Status.PRIMAL_INFEASIBLE]
+
+
+def test_hpipms_own_status_iterations_and_residuals_are_kept(world):
+    """A capped solve says max_iter after exactly its cap; a solved one's own residuals are
+    HPIPM's, within its tolerances, and the solve record keeps them beside the harness's."""
+    from qpbench.measure.record import SolveRecord
+
+    f, qps = steps_of(world, "lmpc", "paper")
+    capped = next(solved(f, qps[:1], mode="cold", settings={"iter_max": 3}))[0]
+    assert capped.status is Status.MAX_ITER and capped.iterations == 3
+    assert capped.message == "maximum number of iterations reached"
+    result, _, _ = next(solved(f, qps[:1], mode="cold", profile="mid"))
+    assert result.status is Status.SOLVED
+    own = result.solver_residuals
+    assert own is not None and all(0 <= r <= 1e-6 for r in own)
+    record = SolveRecord.of(0, result, None, "", 0, 1, 1)
+    assert (record.solver_res_stat, record.solver_res_eq, record.solver_res_ineq,
+            record.solver_res_comp) == own
+    assert capped.solver_residuals is not None and max(capped.solver_residuals) > 1e-6
+
+
+def test_results_record_hpipms_build():
+    """meta.solver_builds: HPIPM's origin, BLASFEO's version and target from the wheel's own
+    header, and the instruction sets the library says it needs; the report says what a
+    generic build means for HPIPM's figures."""
+    from qpbench.report.evidence import build_notes
+    from qpbench.results.files import metadata
+    from qpbench.results.schema import META, check
+    from qpbench.solvers import builds, hpipm_c
+
+    build = builds(["hpipm", "piqp"])
+    assert list(build) == ["hpipm"]  # the others' builds say nothing their version does not
+    info = build["hpipm"]
+    assert set(info) == {"hpipm", "blasfeo", "blasfeo_target", "blasfeo_needs"}
+    header = (hpipm_c.DIRECTORY + "/include/blasfeo_target.h")
+    assert f"#define TARGET_{info['blasfeo_target']}" in open(header).read()
+    assert (hpipm_c.Path(hpipm_c.DIRECTORY) / f"libblasfeo.so.{info['blasfeo']}").exists()
+    meta = metadata(["qpbench"], {"hpipm": "x"}, build)
+    check(meta, META)
+    notes = build_notes(meta)
+    assert len(notes) == 1 and notes[0].startswith("hpipm ran on BLASFEO")
+    if info["blasfeo_target"] == "GENERIC":
+        assert "not of the AVX2 build" in notes[0]

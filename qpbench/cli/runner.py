@@ -40,7 +40,8 @@ from qpbench.run.flight import run_case
 from qpbench.run.isolation import run_isolated, run_parallel
 from qpbench.run.replays import REPLAY_LAPS, REPLAY_REPEATS, ReplayPlan, replay_cases, replay_files
 from qpbench.run.summary import SOLVES_COLUMNS
-from qpbench.solvers import MODES, PROFILES, backend_class
+from qpbench.solvers import MODES, PROFILES, builds
+from qpbench.solvers import versions as solver_versions
 from qpbench.world.drone import DroneModel
 from qpbench.world.plant import NonlinearPlant
 from qpbench.world.plant_file import load_plant
@@ -91,7 +92,7 @@ def plan(args: argparse.Namespace) -> Plan:
     if needs_solver:  # LQR has no tube
         check_tracks([track], forms)
     check_lead(args.mpc_lead, track, "--mpc-lead")
-    versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
+    versions = solver_versions(solvers) if needs_solver else {}
     _model_defaults(args)
     laps = opt.whole_numbers(args.safe_set_laps, "safe-set-laps", MAX_SAFE_SET_LAPS)
     if max(laps) * args.safe_set_points > MAX_SAFE_SET_POINTS:
@@ -262,7 +263,8 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
         writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
         return writer
     check_fresh(args.out, args.overwrite, replay_files())
-    meta = {**metadata(["qpbench", *argv], p.versions), "threads": 1, "track": track,
+    meta = {**metadata(["qpbench", *argv], p.versions, builds(list(p.versions))),
+            "threads": 1, "track": track,
             "inputs": run_inputs(track, args.track, _track_file(args.track)),
             "jobs": args.jobs, "parallel_load": args.jobs > 1 and not args.in_process,
             "world": {"horizon": args.horizon, "safe_set_points": args.safe_set_points,

@@ -16,6 +16,7 @@ from qpbench.solvers import SolveResult
 _NAN = float("nan")
 _new = tuple.__new__
 _NO_ACCURACY = (_NAN,) * RECORDED
+_NO_OWN = (_NAN,) * 4
 
 
 class SolveRecord(NamedTuple):
@@ -45,6 +46,15 @@ class SolveRecord(NamedTuple):
     the sparse form; :mod:`qpbench.solvers.forms`)."""
     solver_time_s: float
     """The solver's own timer, or NaN where it reports none."""
+    solver_res_stat: float
+    """The solver's own largest stationarity residual, NaN where it reports none (HPIPM's
+    ``max_res_stat``: :attr:`~qpbench.solvers.SolveResult.solver_residuals`)."""
+    solver_res_eq: float
+    """Its own largest equality residual (HPIPM's ``max_res_eq``), or NaN."""
+    solver_res_ineq: float
+    """Its own largest inequality residual (HPIPM's ``max_res_ineq``), or NaN."""
+    solver_res_comp: float
+    """Its own largest complementarity residual (HPIPM's ``max_res_comp``), or NaN."""
     objective: float
     primal_residual: float
     dual_residual: float
@@ -70,7 +80,9 @@ class SolveRecord(NamedTuple):
         return _new(cls, (
             step, result.status, not reason, reason, streak, applied, result.iterations,
             result.setup_ns, result.update_ns, result.solve_ns, call_ns, overhead_ns,
-            result.form_ns, solver_time) + (_NO_ACCURACY if res is None else res.recorded()))
+            result.form_ns, solver_time)
+            + (_NO_OWN if result.solver_residuals is None else tuple(result.solver_residuals))
+            + (_NO_ACCURACY if res is None else res.recorded()))
 
 
 SOLVE_FIELDS = SolveRecord._fields

@@ -40,7 +40,8 @@ from qpbench.measure.stats import collector_paused
 from qpbench.measure.trace import Trace, load_trace
 from qpbench.results.files import metadata
 from qpbench.results.outdir import Claim, claim
-from qpbench.solvers import SolveResult, Status, backend_class, make_backend
+from qpbench.solvers import SolveResult, Status, backend_class, builds, make_backend
+from qpbench.solvers import versions as solver_versions
 from qpbench.solvers.forms import replay_form, with_form
 
 REFERENCE_SOLVERS = ("piqp", "clarabel")
@@ -185,11 +186,12 @@ def run_replay(
     The files are ``out/{stem}.json`` and ``out/{stem}.csv``.
     """
     trace = load_trace(trace_path)
-    versions = {name: backend_class(name).version() for name in solvers}
+    versions = solver_versions(solvers)
     for name, values in settings.items():
         backend_class(name).check_settings(values)
     with nullcontext() if claimed else _claim(out, overwrite, stem):
-        meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "trace": trace.case,
+        meta = {**metadata(["qpbench", *argv], versions, builds(solvers)), "threads": 1,
+                "trace": trace.case,
                 "qps": len(trace), "repeats": repeats, "step_cost": trace.step_cost,
                 "sizes": problem_sizes(trace)}
         _replay_all(trace, out, meta, list(itertools.product(solvers, modes, profiles)),

@@ -32,6 +32,7 @@ from qpbench.report.eligibility import (
     success_rate,
     why_out,
 )
+from qpbench.report.evidence import build_notes
 from qpbench.report.verdict import in_short
 
 __all__ = ["call_ms", "recommend", "success_rate", "tie_margin", "trade_offs"]
@@ -118,7 +119,8 @@ def recommend(cases: list[Case], accuracy: dict[str, float], meta: dict[str, Any
     lines += [f"Caveats: one run on {machine['cpu']} ({machine['cores']} cores, shared); in "
               "the closed loop each solver solves its own QPs; the figures hold for these "
               f"versions ({versions}) and this problem family (sparse, N = 30, a few hundred "
-              "variables). See the known limitations below.", ""]
+              "variables). See the known limitations below.", "",
+              *[line for note in build_notes(meta) for line in (note, "")]]
     return lines
 
 

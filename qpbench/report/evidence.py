@@ -124,4 +124,28 @@ def limitations(cases: list[Case], replays: list[dict[str, Any]],
         items.append("The replay made one repeat: no tie margin was measured.")
     if meta.get("parallel_load"):
         items.append("Cases ran side by side: their timings include each other's load.")
+    items += build_notes(meta)
     return ["## Known limitations", "", *[f"- {item}" for item in items], ""]
+
+
+def build_notes(meta: dict[str, Any]) -> list[str]:
+    """A sentence per solver whose build changes what its times mean (``meta.solver_builds``).
+
+    HPIPM's speed is BLASFEO's: a generic BLASFEO needs no vector instruction beyond the
+    x86-64 baseline, so its times are not those of the AVX2 builds HPIPM is deployed with.
+    """
+    notes = []
+    for name, build in sorted(meta.get("solver_builds", {}).items()):
+        target = build.get("blasfeo_target")
+        if target is None:
+            continue
+        if target == "GENERIC":
+            notes.append(
+                f"{name} ran on BLASFEO {build.get('blasfeo', '?')}, a generic build (needs "
+                f"{build.get('blasfeo_needs', 'no vector instructions')}: plain C at the "
+                "x86-64 SSE2 level), so its milliseconds per iteration are those of that "
+                "build, not of the AVX2 build HPIPM is deployed with (acados compiles one); "
+                "its iterations and accuracy do not depend on the build.")
+        else:
+            notes.append(f"{name} ran on BLASFEO {build.get('blasfeo', '?')}, target {target}.")
+    return notes

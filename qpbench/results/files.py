@@ -69,8 +69,13 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def metadata(command: list[str], solver_versions: dict[str, str]) -> dict[str, Any]:
-    """Run metadata: versions (qpbench's commit too, when known), machine, command, start."""
+def metadata(command: list[str], solver_versions: dict[str, str],
+             solver_builds: dict[str, dict[str, str]] | None = None) -> dict[str, Any]:
+    """Run metadata: versions (qpbench's commit too, when known), machine, command, start.
+
+    ``solver_builds`` says, for a solver whose build changes what its figures mean, what
+    the build is (HPIPM's BLASFEO target: :meth:`qpbench.solvers.base.Backend.build`).
+    """
     return {
         "qpbench_version": __version__,
         "qpbench_commit": source_commit(),
@@ -81,6 +86,7 @@ def metadata(command: list[str], solver_versions: dict[str, str]) -> dict[str, A
         },
         "numpy": np.__version__,
         "solver_versions": solver_versions,
+        "solver_builds": solver_builds or {},
         "command": command,
         "start_time": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         "definitions": DEFINITIONS,
@@ -220,9 +226,11 @@ def _version(value: Any) -> str:
     return text if len(text) <= 20 else text[:17] + "..."
 
 
-FILLED = {"form_ns": "0"}
+FILLED = {"form_ns": "0", "solver_res_stat": "nan", "solver_res_eq": "nan",
+          "solver_res_ineq": "nan", "solver_res_comp": "nan"}
 """Columns ``solves.csv`` gained, with the value a row written before them takes (a run
-from before forms flew the sparse form, whose form time is 0)."""
+from before forms flew the sparse form, whose form time is 0; one from before the solver's
+own residuals were kept has none)."""
 
 
 def _upgraded(rows: list[list[str]], columns: tuple[str, ...]) -> list[list[str]]:

@@ -190,7 +190,8 @@ SOLVES = Obj({"count": _COUNT, "failed": _COUNT, "iterations": STATS, "solve_ms"
               "failures_by_reason": MapOf(_COUNT), "deadline_ms": Num(null=True, minimum=0),
               "budget_ms": Num(null=True, minimum=0),
               "budget_misses": Num(whole=True, minimum=0, null=True), "gap_steps": STATS,
-              "overhead_ms": STATS, "form_ms": STATS, "step_ms": STATS})
+              "overhead_ms": STATS, "form_ms": STATS, "step_ms": STATS,
+              **{f"solver_res_{r}": STATS for r in ("stat", "eq", "ineq", "comp")}})
 PARAMS = Obj({key: Num(whole=True) for key in ("horizon", "safe_set_points", "laps")})
 CASE = Obj(
     {"id": _TEXT, "controller": _TEXT, "solver": _TEXT_OR_NULL, "mode": _TEXT_OR_NULL,
@@ -208,7 +209,8 @@ SWEEP = Obj({"points": _COUNT, "file": _TEXT, "ran_on": _TEXT, "parallel_load": 
 META = Obj(
     {"qpbench_version": _TEXT, "python": _TEXT, "numpy": _TEXT, "machine": MACHINE,
      "command": ListOf(_TEXT, min_len=1), "start_time": _TEXT},
-    {"qpbench_commit": _TEXT_OR_NULL, "solver_versions": MapOf(_TEXT), "threads": Anything(),
+    {"qpbench_commit": _TEXT_OR_NULL, "solver_versions": MapOf(_TEXT),
+     "solver_builds": MapOf(MapOf(_TEXT)), "threads": Anything(),
      "parallel_load": Bool(), "jobs": Num(whole=True), "track": MapOf(Anything()),
      "sweep": SWEEP},
 )

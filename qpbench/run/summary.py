@@ -166,7 +166,18 @@ def solve_summary(
         "duality_gap": summary(values("duality_gap")),
         **{name: summary(values(name)) for name in ("row_violation", "stationarity",
                                                     "gap_steps")},
+        **_own_residuals(values),
     }
+
+
+SOLVER_RESIDUALS = ("solver_res_stat", "solver_res_eq", "solver_res_ineq", "solver_res_comp")
+"""The solver's own residuals a record keeps (NaN where it reports none)."""
+
+
+def _own_residuals(values: Any) -> dict[str, Any]:
+    """The summaries of the solver's own residuals, where it reported any (HPIPM)."""
+    out = {name: summary(values(name)) for name in SOLVER_RESIDUALS}
+    return out if any(s["n"] for s in out.values()) else {}
 
 
 @dataclass(frozen=True)

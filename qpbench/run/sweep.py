@@ -157,15 +157,16 @@ def sweep_command(path: Path, out: Path, argv: list[str], jobs: int, scheduler: 
     The report is the command line's to write, from the files (:mod:`qpbench.report`).
     """
     from qpbench.results.files import ResultsWriter, metadata
-    from qpbench.solvers import backend_class
+    from qpbench.solvers import builds
+    from qpbench.solvers import versions as solver_versions
 
     points = load_sweep(path)
     solvers = sorted({p.case.solver for p in points if p.case.solver})
-    versions = {name: backend_class(name).version() for name in solvers}
+    versions = solver_versions(solvers)
     if (out / "results.json").exists() and not overwrite:
         raise ConfigError(f"'{out}' already holds a run's results: --overwrite replaces it")
     where = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local worker(s)"
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1,
+    meta = {**metadata(["qpbench", *argv], versions, builds(solvers)), "threads": 1,
             "track": load_track(points[0].track).as_data(),
             "sweep": {"file": str(path), "points": len(points), "ran_on": where,
                       "parallel_load": scheduler is not None or jobs > 1}}

@@ -30,7 +30,8 @@ from qpbench.run.tradeoff import (
     plan_points,
 )
 from qpbench.run.tradeoff_exec import execute
-from qpbench.solvers import backend_class
+from qpbench.solvers import builds
+from qpbench.solvers import versions as solver_versions
 from qpbench.world.track_file import bundled_tracks, load_track
 
 REFERENCE_WHY = (f"the first installed of {', '.join(REFERENCE_SOLVERS)} "
@@ -80,7 +81,7 @@ def tradeoff_command(spec: TradeoffSpec, out: Path, argv: list[str], how: Execut
     """Fly every point of ``spec`` not finished yet, saving each as it ends."""
     points = plan_points(spec)
     solvers = sorted({p.case.solver for p in points if p.case.solver})
-    versions = {name: backend_class(name).version() for name in solvers}
+    versions = solver_versions(solvers)
     writer = _writer(spec, out, argv, how, versions, len(points), resume)
     writer.meta["tradeoff"].setdefault("rungs", planned_rungs(points))  # files before it lack it
     writer.meta["tradeoff"].setdefault("budget_units", budget_units(spec.solvers))
@@ -110,7 +111,8 @@ def _writer(spec: TradeoffSpec, out: Path, argv: list[str], how: Execution,
         writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
         return writer
     track_file = None if spec.track in bundled_tracks() else str(Path(spec.track).resolve())
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track,
+    meta = {**metadata(["qpbench", *argv], versions, builds(list(versions))), "threads": 1,
+            "track": track,
             "inputs": run_inputs(track, spec.track, track_file),
             "tradeoff": {"spec": spec.as_data(), "points": count, "ran_on": _where(how),
                          "parallel_load": how.scheduler is not None or how.jobs > 1,

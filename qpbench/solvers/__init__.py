@@ -20,7 +20,8 @@ from qpbench.solvers.qpsolvers_ import PREFIX, generic_backend, install_hint, qp
 
 __all__ = [
     "MODES", "PROFILES", "Backend", "BackendInfo", "Capabilities", "SolveResult", "Status",
-    "available", "backend_class", "known", "make_backend", "register", "resolve", "unregister",
+    "available", "backend_class", "builds", "known", "make_backend", "register", "resolve",
+    "unregister", "versions",
 ]
 
 
@@ -134,6 +135,19 @@ def _generic(solver: str) -> type[Backend]:
                                  f"{install_hint(solver)}")
     twin = next((n for n, s in NATIVE_SOLVER.items() if s == solver), None)
     return generic_backend(solver, None if twin is None else backend_class(twin))
+
+
+def versions(names: list[str]) -> dict[str, str]:
+    """Each named backend's solver version (results' ``meta.solver_versions``)."""
+    return {name: backend_class(name).version() for name in names}
+
+
+def builds(names: list[str]) -> dict[str, dict[str, str]]:
+    """What each named backend's build is, where that says more than its version.
+
+    Results' ``meta.solver_builds``: HPIPM's BLASFEO target.
+    """
+    return {name: build for name in names if (build := backend_class(name).build())}
 
 
 def available() -> list[str]:

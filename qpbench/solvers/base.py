@@ -104,6 +104,10 @@ class SolveResult:
     """The form's own work around the call (condensing, the hint, the expansion to the
     sparse answer): part of the step's cost, outside the backend call and its harness
     overhead (:mod:`qpbench.solvers.forms`)."""
+    solver_residuals: tuple[float, float, float, float] | None = None
+    """The solver's own largest residuals of this solve, where it reports them: stationarity,
+    equalities, inequalities and complementarity (HPIPM's ``max_res_stat``, ``_eq``,
+    ``_ineq``, ``_comp``), beside the harness's own judgement of the answer."""
 
     @classmethod
     def crashed(cls, exc: Exception) -> SolveResult:
@@ -198,6 +202,14 @@ class Backend(ABC):
         """The solver's version string."""
 
     @classmethod
+    def build(cls) -> dict[str, str]:
+        """What the solver's build is, beyond its version (results' ``meta.solver_builds``).
+
+        Empty unless the build changes what its figures mean (HPIPM's BLASFEO target).
+        """
+        return {}
+
+    @classmethod
     def settings_object(cls) -> Any:
         """A fresh settings object of the solver, holding its defaults (None: not known).
 
@@ -285,6 +297,7 @@ class Backend(ABC):
         return SolveResult(
             result.status, result.x, result.y, result.iterations, setup_ns, update_ns,
             result.solve_ns, result.solver_time_s, result.message,
+            solver_residuals=result.solver_residuals,
         )
 
 

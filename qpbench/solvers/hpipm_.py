@@ -78,6 +78,11 @@ class HPIPMBackend(Backend):
         return f"casadi {importlib.metadata.version('casadi')} wheel"
 
     @classmethod
+    def build(cls) -> dict[str, str]:
+        """HPIPM's origin and BLASFEO's version, target and needed instruction sets."""
+        return c.build()
+
+    @classmethod
     def settings_object(cls) -> Any:
         """The settings offered, with their ``robust``-mode values."""
         return SimpleNamespace(**_DEFAULTS)
@@ -170,9 +175,11 @@ class HPIPMBackend(Backend):
             x, y = self._map.answer(self._answer)
         elif self.mode == "hot":
             self._ready = False  # no answer to start the next step from: a fresh workspace
-        return SolveResult(status, x, y, iterations, solve_ns=ns, message=message)
+        return SolveResult(status, x, y, iterations, solve_ns=ns, message=message,
+                           solver_residuals=self.residuals())
 
-    def residuals(self) -> dict[str, float]:
-        """HPIPM's own largest residuals of its last solve (beside the harness's)."""
-        return {name: c.get_double(f"d_ocp_qp_ipm_get_max_res_{name}", self._ws)
-                for name in ("stat", "eq", "ineq", "comp")}
+    def residuals(self) -> tuple[float, float, float, float]:
+        """HPIPM's own largest residuals of its last solve: stat, eq, ineq, comp."""
+        stat, eq, ineq, comp = (c.get_double(f"d_ocp_qp_ipm_get_max_res_{name}", self._ws)
+                                for name in ("stat", "eq", "ineq", "comp"))
+        return stat, eq, ineq, comp

@@ -11,7 +11,9 @@ passed by pointer, and :class:`Struct` holds a struct's bytes and its memory tog
 from __future__ import annotations
 
 import ctypes
+import importlib.metadata
 import importlib.util
+import re
 from pathlib import Path
 from typing import Any
 
@@ -42,19 +44,21 @@ def _directory() -> Path:
     return Path(next(iter(spec.submodule_search_locations)))
 
 
-def _load() -> tuple[ctypes.CDLL, str]:
-    """``libhpipm`` (``libblasfeo`` loaded first, globally, for its symbols) and the directory."""
+def _load() -> tuple[ctypes.CDLL, ctypes.CDLL, str]:
+    """``libhpipm``, ``libblasfeo`` (loaded first, globally, for its symbols), the directory."""
     where = _directory()
     for name in ("libblasfeo.so", "libhpipm.so"):
         if not (where / name).exists():
             raise ImportError(f"the installed casadi has no {name} in {where}")
     try:
-        ctypes.CDLL(str(where / "libblasfeo.so"), mode=ctypes.RTLD_GLOBAL)
+        blasfeo = ctypes.CDLL(str(where / "libblasfeo.so"), mode=ctypes.RTLD_GLOBAL)
         lib = ctypes.CDLL(str(where / "libhpipm.so"))
     except OSError as exc:
         raise ImportError(f"HPIPM's libraries in {where} do not load: {exc}") from exc
     _declare(lib)
-    return lib, str(where)
+    blasfeo.blasfeo_processor_library_features.restype = None
+    blasfeo.blasfeo_processor_library_features.argtypes = [_PTR]
+    return lib, blasfeo, str(where)
 
 
 def _declare(lib: ctypes.CDLL) -> None:
@@ -75,6 +79,8 @@ def _declare(lib: ctypes.CDLL) -> None:
         "d_ocp_qp_ipm_solve": (None, [_PTR] * 4),
         "d_ocp_qp_ipm_get_status": (None, [_PTR, _PTR]),
         "d_ocp_qp_ipm_get_iter": (None, [_PTR, _PTR]),
+        "d_ocp_qp_ipm_get_stat": (None, [_PTR, _PTR]),
+        "d_ocp_qp_ipm_get_stat_m": (None, [_PTR, _PTR]),
     }
     sig.update({f"d_ocp_qp_dim_set_{f}": (None, [_INT, _INT, _PTR]) for f in DIM_FIELDS})
     sig.update({f"d_ocp_qp_set_{f}": (None, [_INT, _PTR, _PTR])
@@ -91,7 +97,36 @@ def _declare(lib: ctypes.CDLL) -> None:
         fn.restype, fn.argtypes = restype, argtypes
 
 
-LIB, DIRECTORY = _load()
+LIB, BLASFEO, DIRECTORY = _load()
+
+_FEATURES = {0x1: "AVX", 0x2: "AVX2", 0x4: "FMA", 0x8: "SSE3", 0x100: "VFPv3/NEON"}
+"""BLASFEO's ``BLASFEO_PROCESSOR_FEATURES`` flags (``blasfeo_processor_features.h``)."""
+_TARGET = re.compile(r"#define\s+TARGET_((?:X64|X86|ARMV\w+?)_\w+|GENERIC)\b")
+"""A target name among the ``TARGET_`` macros of ``blasfeo_target.h`` (not ``NEED_FEATURE``)."""
+
+
+def build() -> dict[str, str]:
+    """What the libraries are: BLASFEO's version (from its file name), target and features.
+
+    The target is the one ``blasfeo_target.h`` (shipped beside the libraries, written by
+    BLASFEO's build) defines; the instruction sets the library needs are the library's own
+    answer (``blasfeo_processor_library_features``): none for a generic build, which is
+    then plain C at the x86-64 baseline (SSE2).
+    """
+    files = sorted(p.name for p in Path(DIRECTORY).glob("libblasfeo.so.*.*"))
+    version = files[-1].removeprefix("libblasfeo.so.") if files else "unknown"
+    header = Path(DIRECTORY) / "include" / "blasfeo_target.h"
+    try:
+        targets = _TARGET.findall(header.read_text(errors="replace"))
+    except OSError:
+        targets = []
+    flags = ctypes.c_int(0)
+    BLASFEO.blasfeo_processor_library_features(ctypes.byref(flags))
+    needs = [name for bit, name in _FEATURES.items() if flags.value & bit]
+    casadi = importlib.metadata.version("casadi")
+    return {"hpipm": f"the casadi {casadi} wheel's (HPIPM exports no version)",
+            "blasfeo": version, "blasfeo_target": ", ".join(targets) or "unknown",
+            "blasfeo_needs": ", ".join(needs) or "none (no AVX, AVX2, FMA or SSE3)"}
 
 
 class Struct:
