@@ -211,3 +211,45 @@ def test_results_record_hpipms_build():
     assert len(notes) == 1 and notes[0].startswith("hpipm ran on BLASFEO")
     if info["blasfeo_target"] == "GENERIC":
         assert "not of the AVX2 build" in notes[0]
+
+
+@pytest.mark.parametrize("constraints", ["paper", "safe"])
+@pytest.mark.parametrize("N2", [1, 5, 10, 15])
+def test_partial_condensing_gives_the_uncondensed_answers(world, constraints, N2):
+    """MPC (one optimum): the answer expanded from N2 blocks is the uncondensed one, primal
+    and multipliers; LMPC (the safe-set weights are not unique): the same optimum (1e-10
+    relative) and an answer the harness accepts; hot, cold and warm alike."""
+    for controller, mode in (("mpc", "cold"), ("lmpc", "hot"), ("lmpc", "warm")):
+        f, qps = steps_of(world, controller, constraints)
+        plain = [r for r, _, _ in solved(f, qps, mode="cold")]
+        condensed = solved(f, qps, mode=mode, settings={"cond_horizon": N2})
+        for (ours, _, why), theirs in zip(condensed, plain):
+            assert ours.status is Status.SOLVED and why == "", (ours.message, why)
+            obj, ref = f.qp.objective(ours.x), f.qp.objective(theirs.x)
+            assert abs(obj - ref) <= 1e-10 * max(1.0, abs(ref))
+            if controller == "mpc":
+                size = max(1.0, np.abs(theirs.x).max())
+                np.testing.assert_allclose(ours.x, theirs.x, atol=1e-8 * size)
+                scale = max(1.0, np.abs(theirs.y).max())
+                np.testing.assert_allclose(ours.y, theirs.y, atol=1e-7 * scale)
+
+
+def test_partial_condensing_runs_n2_blocks_of_hpipms_choosing(world):
+    from qpbench.solvers.hpipm_cond import PartCond
+
+    f, qps = steps_of(world, "mpc", "safe")
+    form = StagewiseForm(f.qp)
+    backend = make_backend("hpipm", form.qp, mode="hot", form="stagewise",
+                           settings={"cond_horizon": 5})
+    update = to_update(f.qp, *qps[0])
+    f.qp.apply(update)
+    assert backend.solve(form.update(update), None).status is Status.SOLVED
+    assert isinstance(backend._cond, PartCond)
+    assert len(backend._cond.blocks) == 5 and sum(backend._cond.blocks) == form.stages.N
+    assert max(backend._cond.blocks) - min(backend._cond.blocks) <= 1
+    too_many = make_backend("hpipm", form.qp, mode="hot", form="stagewise",
+                            settings={"cond_horizon": form.stages.N + 1})
+    with pytest.raises(Unsupported, match="cond_horizon 32 is more blocks than this QP's 31"):
+        too_many.solve(form.update(update), None)
+    with pytest.raises(ConfigError, match="cond_horizon takes a whole number"):
+        backend_class("hpipm").check_settings({"cond_horizon": 2.5})

@@ -13,6 +13,10 @@ point (``warm_start = 0``); ``warm`` builds afresh and starts from the harness's
 its primal written into HPIPM's solution (``warm_start = 1``); ``hot`` keeps one workspace,
 sets only the changed arrays, and starts from the hint likewise (from its own previous
 solution where there is no hint). Timing: ``solve_ns`` is ``d_ocp_qp_ipm_solve`` alone.
+
+``--set hpipm.cond_horizon=N2`` solves the QP partially condensed into ``N2`` blocks
+(:mod:`qpbench.solvers.hpipm_cond`); its answer is expanded back to every stage, and
+``solve_ns`` then holds the condensing, the solve and the expansion, all HPIPM's work.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from formulations.stagewise import StagewiseQP
 from qpbench.errors import Unsupported
 from qpbench.solvers import hpipm_c as c
 from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, timed
+from qpbench.solvers.hpipm_cond import PartCond
 from qpbench.solvers.hpipm_ocp import SOLUTION_FIELDS, OCPMap
 
 
@@ -47,10 +52,12 @@ _STATUS = {0: Status.SOLVED, 1: Status.MAX_ITER, 2: Status.NUMERICAL, 3: Status.
 _DEFAULTS: dict[str, Any] = {
     "mode": Mode.robust, "iter_max": 100, "tol_stat": 1e-6, "tol_eq": 1e-8, "tol_ineq": 1e-8,
     "tol_comp": 1e-8, "mu0": 100.0, "alpha_min": 1e-12, "reg_prim": 1e-15, "pred_corr": 1,
-    "cond_pred_corr": 1, "split_step": 0, "ric_alg": 1,
+    "cond_pred_corr": 1, "split_step": 0, "ric_alg": 1, "cond_horizon": 0,
 }
 """The settings offered, with HPIPM's values in ``robust`` mode (``d_ocp_qp_ipm_arg_set_default``);
-only those a user or a profile sets are passed on, after the mode's defaults."""
+only those a user or a profile sets are passed on, after the mode's defaults.
+``cond_horizon`` is qpbench's: ``N2`` blocks of HPIPM's partial condensing
+(:mod:`qpbench.solvers.hpipm_cond`), 0 for none."""
 
 
 class HPIPMBackend(Backend):
@@ -92,6 +99,10 @@ class HPIPMBackend(Backend):
             if not isinstance(self.qp, StagewiseQP):
                 raise Unsupported("hpipm needs the stage-wise form's dimensions")
             self._map = OCPMap(self.qp)
+            N, N2 = self._map.stages.N, int(self.solver_settings.get("cond_horizon", 0))
+            if N2 > N:
+                raise Unsupported(f"hpipm: cond_horizon {N2} is more blocks than this QP's "
+                                  f"{N} stage transitions")
             self._values = np.zeros(self._map.size)
             self._new = np.zeros(self._map.size)
             self._answer = np.zeros(self._map.solution_size)
@@ -125,15 +136,20 @@ class HPIPMBackend(Backend):
         self._set(m.slots)
         self._sol = c.Struct("_sol", self._dim.ptr)
         c.LIB.d_ocp_qp_sol_create(self._dim.ptr, self._sol.ptr, self._sol.mem)
-        self._arg = self._ipm_arg()
-        self._ws = c.Struct("_ipm_ws", self._dim.ptr, self._arg.ptr)
-        c.LIB.d_ocp_qp_ipm_ws_create(self._dim.ptr, self._arg.ptr, self._ws.ptr, self._ws.mem)
+        N2 = int(self.solver_settings.get("cond_horizon", 0))
+        self._cond = PartCond(self._dim, m.stages.N, N2) if N2 else None
+        self._start_given = False
+        solved = self._dim if self._cond is None else self._cond.dim
+        self._arg = self._ipm_arg(solved)
+        self._ws = c.Struct("_ipm_ws", solved.ptr, self._arg.ptr)
+        c.LIB.d_ocp_qp_ipm_ws_create(solved.ptr, self._arg.ptr, self._ws.ptr, self._ws.mem)
 
-    def _ipm_arg(self) -> c.Struct:
+    def _ipm_arg(self, dim: c.Struct) -> c.Struct:
         """The IPM's arguments: the mode's defaults, then the settings given, then the start."""
-        arg = c.Struct("_ipm_arg", self._dim.ptr)
-        c.LIB.d_ocp_qp_ipm_arg_create(self._dim.ptr, arg.ptr, arg.mem)
+        arg = c.Struct("_ipm_arg", dim.ptr)
+        c.LIB.d_ocp_qp_ipm_arg_create(dim.ptr, arg.ptr, arg.mem)
         settings = dict(self.solver_settings)
+        settings.pop("cond_horizon", None)
         mode = settings.pop("mode")
         mode = mode if isinstance(mode, Mode) else Mode[mode]
         c.LIB.d_ocp_qp_ipm_arg_set_default(mode.value, arg.ptr)
@@ -161,10 +177,14 @@ class HPIPMBackend(Backend):
     def _warm_start(self, hint: WarmStart) -> None:
         self._map.hint(hint.x, hint.y, self._answer)
         c.LIB.d_ocp_qp_sol_set_all(*self._answer_ptrs, self._sol.ptr)
+        self._start_given = True
 
     def _solve(self) -> SolveResult:
-        _, ns = timed(c.LIB.d_ocp_qp_ipm_solve, self._qp.ptr, self._sol.ptr, self._arg.ptr,
-                      self._ws.ptr)
+        if self._cond is None:
+            _, ns = timed(c.LIB.d_ocp_qp_ipm_solve, self._qp.ptr, self._sol.ptr, self._arg.ptr,
+                          self._ws.ptr)
+        else:
+            _, ns = timed(self._solve_condensed, self._cond)
         code = c.get_int("d_ocp_qp_ipm_get_status", self._ws)
         iterations = c.get_int("d_ocp_qp_ipm_get_iter", self._ws)
         status = _STATUS.get(code, Status.ERROR)
@@ -177,6 +197,15 @@ class HPIPMBackend(Backend):
             self._ready = False  # no answer to start the next step from: a fresh workspace
         return SolveResult(status, x, y, iterations, solve_ns=ns, message=message,
                            solver_residuals=self.residuals())
+
+    def _solve_condensed(self, cond: PartCond) -> None:
+        """Condense (and the starting point given), solve, expand the answer to every stage."""
+        cond.condense(self._qp)
+        if self._start_given:
+            cond.condense_start(self._qp, self._sol)
+            self._start_given = False
+        c.LIB.d_ocp_qp_ipm_solve(cond.qp.ptr, cond.sol.ptr, self._arg.ptr, self._ws.ptr)
+        cond.expand(self._qp, self._sol)
 
     def residuals(self) -> tuple[float, float, float, float]:
         """HPIPM's own largest residuals of its last solve: stat, eq, ineq, comp."""

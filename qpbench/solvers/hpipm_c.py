@@ -81,6 +81,16 @@ def _declare(lib: ctypes.CDLL) -> None:
         "d_ocp_qp_ipm_get_iter": (None, [_PTR, _PTR]),
         "d_ocp_qp_ipm_get_stat": (None, [_PTR, _PTR]),
         "d_ocp_qp_ipm_get_stat_m": (None, [_PTR, _PTR]),
+        "d_part_cond_qp_arg_memsize": (_SIZE, [_INT]),
+        "d_part_cond_qp_arg_create": (None, [_INT, _PTR, _PTR]),
+        "d_part_cond_qp_arg_set_default": (None, [_PTR]),
+        "d_part_cond_qp_compute_block_size": (None, [_INT, _PTR]),
+        "d_part_cond_qp_compute_dim": (None, [_PTR, _PTR, _PTR]),
+        "d_part_cond_qp_ws_memsize": (_SIZE, [_PTR] * 4),
+        "d_part_cond_qp_ws_create": (None, [_PTR] * 6),
+        "d_part_cond_qp_cond": (None, [_PTR] * 4),
+        "d_part_cond_qp_cond_sol": (None, [_PTR] * 6),
+        "d_part_cond_qp_expand_sol": (None, [_PTR] * 5),
     }
     sig.update({f"d_ocp_qp_dim_set_{f}": (None, [_INT, _INT, _PTR]) for f in DIM_FIELDS})
     sig.update({f"d_ocp_qp_set_{f}": (None, [_INT, _PTR, _PTR])
