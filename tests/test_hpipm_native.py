@@ -253,3 +253,47 @@ def test_partial_condensing_runs_n2_blocks_of_hpipms_choosing(world):
         too_many.solve(form.update(update), None)
     with pytest.raises(ConfigError, match="cond_horizon takes a whole number"):
         backend_class("hpipm").check_settings({"cond_horizon": 2.5})
+
+
+@pytest.mark.parametrize("controller", ["mpc", "lmpc"])
+@pytest.mark.parametrize("mode", ["cold", "warm", "hot"])
+def test_soft_constraints_pose_the_slack_variable_qp(world, controller, mode):
+    """The safe form's exact-penalty tube slacks as HPIPM's own soft constraints: a QP with
+    fewer inputs and rows per stage, whose answers, expanded (the slacks, the pair rows' and
+    the slack bounds' multipliers), are the slack-variable posing's: the same optimum, MPC's
+    primal and multipliers alike, and answers the harness accepts."""
+    f, qps = steps_of(world, controller, "safe")
+    plain = [r for r, _, _ in solved(f, qps, mode="cold")]
+    for (ours, _, why), theirs in zip(solved(f, qps, mode=mode, settings={"soft": 1}), plain):
+        assert ours.status is Status.SOLVED and why == "", (ours.message, why)
+        obj, ref = f.qp.objective(ours.x), f.qp.objective(theirs.x)
+        assert abs(obj - ref) <= 1e-9 * max(1.0, abs(ref))
+        if controller == "mpc":
+            np.testing.assert_allclose(ours.x, theirs.x, atol=1e-8 * max(1, abs(theirs.x).max()))
+            np.testing.assert_allclose(ours.y, theirs.y, atol=1e-7 * max(1, abs(theirs.y).max()))
+
+
+def test_soft_constraints_take_the_slacks_out_of_the_stages(world):
+    """Two tube pairs a stage: two inputs and two general rows fewer, two soft constraints
+    (idxs on the general rows, after the stage's box bounds); the paper form is refused."""
+    from qpbench.solvers.hpipm_soft import SoftView
+
+    f, qps = steps_of(world, "mpc", "safe")
+    form = StagewiseForm(f.qp)
+    view = SoftView(form.qp)
+    s, v = form.stages, view.stages
+    assert v.nu == tuple(nu - ns for nu, ns in zip(s.nu, view.ns))
+    assert v.ng == tuple(ng - ns for ng, ns in zip(s.ng, view.ns))
+    assert view.ns[1:-1] == [2] * (len(view.ns) - 2) and view.ns[0] == 0
+    backend = make_backend("hpipm", form.qp, mode="hot", form="stagewise", settings={"soft": 1})
+    update = to_update(f.qp, *qps[0])
+    f.qp.apply(update)
+    assert backend.solve(form.update(update), None).status is Status.SOLVED
+    k = 1
+    stage = backend._map.stage[k]
+    nb = stage.bx_rows.size + stage.bu_rows.size
+    assert backend._soft_rows()[k].tolist() == [nb, nb + 1]
+    paper, _ = steps_of(world, "mpc", "paper")
+    with pytest.raises(Unsupported, match="soft needs exact-penalty slacks"):
+        make_backend("hpipm", StagewiseForm(paper.qp).qp, form="stagewise",
+                     settings={"soft": 1}).solve(form.update(update), None)

@@ -36,6 +36,7 @@ from qpbench.solvers import hpipm_c as c
 from qpbench.solvers.base import Backend, Capabilities, SolveResult, Status, timed
 from qpbench.solvers.hpipm_cond import PartCond
 from qpbench.solvers.hpipm_ocp import SOLUTION_FIELDS, OCPMap
+from qpbench.solvers.hpipm_soft import SoftView
 
 
 class Mode(enum.Enum):
@@ -52,12 +53,15 @@ _STATUS = {0: Status.SOLVED, 1: Status.MAX_ITER, 2: Status.NUMERICAL, 3: Status.
 _DEFAULTS: dict[str, Any] = {
     "mode": Mode.robust, "iter_max": 100, "tol_stat": 1e-6, "tol_eq": 1e-8, "tol_ineq": 1e-8,
     "tol_comp": 1e-8, "mu0": 100.0, "alpha_min": 1e-12, "reg_prim": 1e-15, "pred_corr": 1,
-    "cond_pred_corr": 1, "split_step": 0, "ric_alg": 1, "cond_horizon": 0,
+    "cond_pred_corr": 1, "split_step": 0, "ric_alg": 1, "cond_horizon": 0, "soft": 0,
 }
 """The settings offered, with HPIPM's values in ``robust`` mode (``d_ocp_qp_ipm_arg_set_default``);
 only those a user or a profile sets are passed on, after the mode's defaults.
-``cond_horizon`` is qpbench's: ``N2`` blocks of HPIPM's partial condensing
-(:mod:`qpbench.solvers.hpipm_cond`), 0 for none."""
+``cond_horizon`` and ``soft`` are qpbench's: ``N2`` blocks of HPIPM's partial condensing
+(:mod:`qpbench.solvers.hpipm_cond`), 0 for none; 1 to pose the exact-penalty tube slacks
+as HPIPM's soft constraints (:mod:`qpbench.solvers.hpipm_soft`)."""
+_OURS = ("cond_horizon", "soft")
+"""The settings that are qpbench's posing, not HPIPM's IPM arguments."""
 
 
 class HPIPMBackend(Backend):
@@ -98,7 +102,8 @@ class HPIPMBackend(Backend):
         if not hasattr(self, "_map"):
             if not isinstance(self.qp, StagewiseQP):
                 raise Unsupported("hpipm needs the stage-wise form's dimensions")
-            self._map = OCPMap(self.qp)
+            self._soft = SoftView(self.qp) if self.solver_settings.get("soft") else None
+            self._map = OCPMap(self._posed(), None if self._soft is None else self._soft.ns)
             N, N2 = self._map.stages.N, int(self.solver_settings.get("cond_horizon", 0))
             if N2 > N:
                 raise Unsupported(f"hpipm: cond_horizon {N2} is more blocks than this QP's "
@@ -117,23 +122,33 @@ class HPIPMBackend(Backend):
             out.append((ctypes.c_void_p * stages)(*(base + 8 * int(o) for o in offsets)))
         return out
 
+    def _posed(self) -> StagewiseQP:
+        """The QP HPIPM is given: the stage-wise one, or its view without the soft slacks."""
+        if self._soft is None:
+            return self.qp  # type: ignore[return-value]
+        self._soft.refresh(self.qp)  # type: ignore[arg-type]
+        return self._soft.qp
+
     def _setup(self) -> None:
-        m, qp = self._map, self.qp
-        m.mark_equalities(qp)  # type: ignore[arg-type]
+        m, qp = self._map, self._posed()
+        m.mark_equalities(qp)
         S = m.stage
         ne = list(zip(*m.ne))
         self._dim = c.dims([s.nx for s in S], [s.nu for s in S], [s.bx_rows.size for s in S],
                            [s.bu_rows.size for s in S], [s.general.size for s in S],
-                           list(ne[0]), list(ne[1]), list(ne[2]))
+                           list(ne[0]), list(ne[1]), list(ne[2]), m.ns)
         self._qp = c.Struct("", self._dim.ptr)
         c.LIB.d_ocp_qp_create(self._dim.ptr, self._qp.ptr, self._qp.mem)
+        idxs = self._soft_rows()
         for k, s in enumerate(S):
             for field, index in (("idxbx", s.bx_index), ("idxbu", s.bu_index),
-                                 ("idxe", m.idxe[k])):
+                                 ("idxe", m.idxe[k]), ("idxs", idxs[k])):
                 if index.size:
                     getattr(c.LIB, f"d_ocp_qp_set_{field}")(k, index.ctypes.data, self._qp.ptr)
-        m.values(qp, self._values)  # type: ignore[arg-type]
+        m.values(qp, self._values)
         self._set(m.slots)
+        self._soft_cost: np.ndarray | None = None
+        self._set_soft()
         self._sol = c.Struct("_sol", self._dim.ptr)
         c.LIB.d_ocp_qp_sol_create(self._dim.ptr, self._sol.ptr, self._sol.mem)
         N2 = int(self.solver_settings.get("cond_horizon", 0))
@@ -149,7 +164,8 @@ class HPIPMBackend(Backend):
         arg = c.Struct("_ipm_arg", dim.ptr)
         c.LIB.d_ocp_qp_ipm_arg_create(dim.ptr, arg.ptr, arg.mem)
         settings = dict(self.solver_settings)
-        settings.pop("cond_horizon", None)
+        for ours in _OURS:
+            settings.pop(ours, None)
         mode = settings.pop("mode")
         mode = mode if isinstance(mode, Mode) else Mode[mode]
         c.LIB.d_ocp_qp_ipm_arg_set_default(mode.value, arg.ptr)
@@ -164,18 +180,49 @@ class HPIPMBackend(Backend):
         for slot in slots:
             getattr(c.LIB, f"d_ocp_qp_set_{slot.field}")(slot.stage, base + 8 * slot.start, qp)
 
+    def _soft_rows(self) -> list[np.ndarray]:
+        """Each stage's ``idxs`` (none without soft constraints)."""
+        S = self._map.stage
+        if self._soft is None:
+            return [np.zeros(0, dtype=np.int32)] * len(S)
+        return self._soft.soft_rows([int(s.general[0]) if s.general.size else 0 for s in S],
+                                    [s.bx_rows.size + s.bu_rows.size for s in S])
+
+    def _set_soft(self) -> None:
+        """The slacks' costs ``zl = zu`` where they changed (and, at setup, ``Z = 0``, bounds 0)."""
+        if self._soft is None:
+            return
+        soft = self._soft
+        cost = soft.costs(self.qp)  # type: ignore[arg-type]
+        if self._soft_cost is not None and np.array_equal(cost, self._soft_cost):
+            return
+        first = self._soft_cost is None
+        self._soft_cost = cost
+        for k in np.unique(soft.stage):  # HPIPM copies each array
+            mine = soft.stage == k
+            z = np.ascontiguousarray(cost[mine][np.argsort(soft.rank[mine])])
+            ones, zeros = np.ones(z.size), np.zeros(z.size)
+            fields = {"zl": z, "zu": z}
+            if first:
+                fields.update(Zl=zeros, Zu=zeros, lls=zeros, lus=zeros, lls_mask=ones,
+                              lus_mask=ones)
+            for field, value in fields.items():
+                getattr(c.LIB, f"d_ocp_qp_set_{field}")(int(k), value.ctypes.data, self._qp.ptr)
+
     def _update(self, update: QPUpdate) -> None:
-        m = self._map
-        if not m.same_equalities(self.qp):  # type: ignore[arg-type]
+        m, qp = self._map, self._posed()
+        if not m.same_equalities(qp):
             self._setup()  # an equality that no longer is: new dimensions
             return
-        m.values(self.qp, self._new)  # type: ignore[arg-type]
+        m.values(qp, self._new)
         changed = m.changed(self._values, self._new)
         self._values[:] = self._new
         self._set(changed)
+        self._set_soft()
 
     def _warm_start(self, hint: WarmStart) -> None:
-        self._map.hint(hint.x, hint.y, self._answer)
+        x, y = (hint.x, hint.y) if self._soft is None else self._soft.restrict(hint.x, hint.y)
+        self._map.hint(x, y, self._answer)
         c.LIB.d_ocp_qp_sol_set_all(*self._answer_ptrs, self._sol.ptr)
         self._start_given = True
 
@@ -193,10 +240,20 @@ class HPIPMBackend(Backend):
         if status in (Status.SOLVED, Status.MAX_ITER):
             c.LIB.d_ocp_qp_sol_get_all(self._sol.ptr, *self._answer_ptrs)
             x, y = self._map.answer(self._answer)
+            if self._soft is not None:
+                x, y = self._expand_soft(x, y)
         elif self.mode == "hot":
             self._ready = False  # no answer to start the next step from: a fresh workspace
         return SolveResult(status, x, y, iterations, solve_ns=ns, message=message,
                            solver_residuals=self.residuals())
+
+    def _expand_soft(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The stage-wise QP's answer from the view's, with the slacks and their rows'."""
+        soft, m, buffer = self._soft, self._map, self._answer
+        assert soft is not None
+        lam_l, lam_u = m.row_duals(soft.merged, buffer)
+        slack = m.slacks(soft.stage, soft.rank, buffer)
+        return soft.expand(self.qp, x, y, slack, lam_l, lam_u)  # type: ignore[arg-type]
 
     def _solve_condensed(self, cond: PartCond) -> None:
         """Condense (and the starting point given), solve, expand the answer to every stage."""

@@ -27,9 +27,10 @@ STATUS_NAMES = ("success", "maximum number of iterations reached", "minimum step
 
 DIM_FIELDS = ("nx", "nu", "nbx", "nbu", "ng", "ns", "nbxe", "nbue", "nge")
 QP_FIELDS = ("A", "B", "b", "Q", "S", "R", "q", "r", "lbx", "lbx_mask", "ubx", "ubx_mask",
-             "lbu", "lbu_mask", "ubu", "ubu_mask", "C", "D", "lg", "lg_mask", "ug", "ug_mask")
+             "lbu", "lbu_mask", "ubu", "ubu_mask", "C", "D", "lg", "lg_mask", "ug", "ug_mask",
+             "Zl", "Zu", "zl", "zu", "lls", "lls_mask", "lus", "lus_mask")
 """The ``d_ocp_qp_set_FIELD(stage, double *, qp)`` setters the backend uses."""
-INDEX_FIELDS = ("idxbx", "idxbu", "idxe")
+INDEX_FIELDS = ("idxbx", "idxbu", "idxe", "idxs")
 """The ``d_ocp_qp_set_FIELD(stage, int *, qp)`` setters."""
 ARG_DOUBLES = ("mu0", "alpha_min", "tol_stat", "tol_eq", "tol_ineq", "tol_comp", "reg_prim")
 ARG_INTS = ("iter_max", "warm_start", "pred_corr", "cond_pred_corr", "split_step", "ric_alg")
@@ -155,12 +156,13 @@ class Struct:
 
 
 def dims(nx: list[int], nu: list[int], nbx: list[int], nbu: list[int], ng: list[int],
-         nbxe: list[int], nbue: list[int], nge: list[int]) -> Struct:
-    """A ``d_ocp_qp_dim`` of ``len(nx) - 1`` stage transitions, no soft constraints."""
+         nbxe: list[int], nbue: list[int], nge: list[int], ns: list[int] | None = None
+         ) -> Struct:
+    """A ``d_ocp_qp_dim`` of ``len(nx) - 1`` stage transitions, ``ns`` soft constraints."""
     N = len(nx) - 1
     dim = Struct("_dim", N)
     LIB.d_ocp_qp_dim_create(N, dim.ptr, dim.mem)
-    values = {"nx": nx, "nu": nu, "nbx": nbx, "nbu": nbu, "ng": ng, "ns": [0] * (N + 1),
+    values = {"nx": nx, "nu": nu, "nbx": nbx, "nbu": nbu, "ng": ng, "ns": ns or [0] * (N + 1),
               "nbxe": nbxe, "nbue": nbue, "nge": nge}
     for field in DIM_FIELDS:
         setter = getattr(LIB, f"d_ocp_qp_dim_set_{field}")

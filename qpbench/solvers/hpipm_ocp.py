@@ -95,11 +95,13 @@ class StageRows:
 class OCPMap:
     """The maps between a :class:`StagewiseQP` and HPIPM's OCP QP (module docstring)."""
 
-    def __init__(self, qp: StagewiseQP) -> None:
+    def __init__(self, qp: StagewiseQP, ns: list[int] | None = None) -> None:
         if qp.stages is None:
             raise Unsupported("hpipm needs the stage-wise form's dimensions")
         self.stages: Stages = qp.stages
         self.m = qp.m
+        self.ns = ns or [0] * (self.stages.N + 1)
+        """Each stage's soft constraints (HPIPM's slacks: :mod:`qpbench.solvers.hpipm_soft`)."""
         self.stage = _stage_rows(qp, self.stages)
         self._build_values(qp)
         self.mark_equalities(qp)
@@ -280,9 +282,10 @@ class OCPMap:
         for k, s in enumerate(self.stage):
             nb, ng = s.bx_rows.size + s.bu_rows.size, s.general.size
             nx1 = self.stage[k + 1].nx if k < N else 0
-            for field, size in (("u", s.nu), ("x", s.nx), ("ls", 0), ("us", 0), ("pi", nx1),
+            ns = self.ns[k]
+            for field, size in (("u", s.nu), ("x", s.nx), ("ls", ns), ("us", ns), ("pi", nx1),
                                 ("lam_lb", nb), ("lam_ub", nb), ("lam_lg", ng),
-                                ("lam_ug", ng), ("lam_ls", 0), ("lam_us", 0)):
+                                ("lam_ug", ng), ("lam_ls", ns), ("lam_us", ns)):
                 sizes[field].append(size)
         offsets: dict[str, np.ndarray] = {}
         total = 0
@@ -314,6 +317,15 @@ class OCPMap:
         """The stage-wise QP's primal and row multipliers from HPIPM's flat answer."""
         y = buffer[self._y_pos] * self._y_scale - buffer[self._y_neg]
         return buffer[self._x_from], y
+
+    def row_duals(self, rows: np.ndarray, buffer: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """HPIPM's lower and upper multipliers of general or bound ``rows`` (both >= 0)."""
+        return buffer[self._y_neg[rows]], buffer[self._y_pos[rows]]
+
+    def slacks(self, stage: np.ndarray, rank: np.ndarray, buffer: np.ndarray) -> np.ndarray:
+        """HPIPM's ``ls + us`` of each soft constraint (its stage, its place in the stage)."""
+        o = self.solution_offsets
+        return buffer[o["ls"][stage] + rank] + buffer[o["us"][stage] + rank]
 
     def hint(self, x: np.ndarray, y: np.ndarray | None, buffer: np.ndarray) -> None:
         """A stage-wise hint written into HPIPM's flat answer layout (duals where given)."""
