@@ -10,13 +10,18 @@ handed back in order, which isolates the harness from the solver's effect on the
 Each solver flies the same laps from the LQR lap; a solver that takes no warm start (PIQP)
 is given no hint, so its steps skip the shift except after a failed solve, and one that
 does (OSQP) pays for it. Each solver flies each of ``--forms`` it takes (a form it does not
-take is said and skipped). Run as
-``python benchmarks/bench_overhead.py [--solvers piqp,osqp] [--forms sparse,condensed] [--laps 3]``.
+take is said and skipped). Then, for each solver and form it flies, the whole experiment
+(LQR, MPC and ``--experiment-laps`` LMPC laps, hot) is flown in this process and timed:
+its floor, the sum of the solver's own calls, beside its wall time, and the harness's share
+(everything but the calls). Run as
+``python benchmarks/bench_overhead.py [--solvers piqp,osqp] [--forms sparse,condensed] [--laps 3]
+[--experiment-laps 30] [--laps-only | --experiment-only]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 
 import numpy as np
@@ -138,6 +143,10 @@ def main() -> None:
     parser.add_argument("--constraints", default="paper")
     parser.add_argument("--laps", type=positive_int, default=3)
     parser.add_argument("--laps-only", action="store_true", help="skip the whole experiment")
+    parser.add_argument("--experiment-only", action="store_true",
+                        help="skip the per-step tables, fly the whole experiment only")
+    parser.add_argument("--experiment-laps", type=positive_int, default=30,
+                        help="LMPC laps of the whole experiment (default 30, the paper's)")
     args = parser.parse_args()
     solvers, forms = args.solvers.split(","), args.forms.split(",")
     try:  # an unknown or missing solver, or unknown constraints: say so before any lap
@@ -148,26 +157,51 @@ def main() -> None:
                 raise QPBenchError(f"unknown form '{name}' (choose from {', '.join(FORMS)})")
     except QPBenchError as exc:
         parser.error(str(exc))
+    flown = [(solver, name) for solver in solvers for name in forms if name in takes[solver]]
+    for solver, name in sorted(set(itertools.product(solvers, forms)) - set(flown)):
+        print(f"{solver} does not take the {name} form: skipped")
     world = World(load_track("paper"))
     with threadpool_limits(1):
-        for solver in solvers:
-            for name in forms:
-                if name in takes[solver]:
-                    overhead(world, constraints, solver, name, args.laps)
-                else:
-                    print(f"{solver} does not take the {name} form: skipped")
+        for solver, name in flown if not args.experiment_only else ():
+            overhead(world, constraints, solver, name, args.laps)
+        for solver, name in flown if not args.laps_only else ():
+            experiment(solver, name, args.constraints, args.experiment_laps)
 
-    if args.laps_only:
-        return
-    t0 = time.perf_counter()
+
+def experiment(solver, form_name, constraints, laps):
+    """The whole experiment (LQR lap, MPC lap, ``laps`` LMPC laps) in this process, timed.
+
+    Its floor is the sum of the solver's own calls (each step's ``call_ns``); everything
+    else (the LQR lap, building and judging each step, the form's work, the plant) is the
+    harness's share of the wall time.
+    """
     from qpbench.run.cases import Case, RunOptions
     from qpbench.run.flight import run_case
-    for controller_name in ("mpc", "lmpc"):
-        run_case(world, Case(controller_name, solvers[0], "hot", "default", "paper",
-                             args.constraints, form=forms[0]), RunOptions(laps=30))
-    print(f"whole experiment (LQR, MPC, 30 LMPC laps) with {solvers[0]} on the {forms[0]} "
-          f"form: {time.perf_counter() - t0:.1f} s wall time")
+    from qpbench.run.summary import SOLVES_COLUMNS, machine_load
 
+    call, form = SOLVES_COLUMNS.index("call_ns"), SOLVES_COLUMNS.index("form_ns")
+    load = machine_load()
+    t0 = time.perf_counter()
+    world = World(load_track("paper"))
+    world.lqr_lap  # noqa: B018 - flown here, inside the wall time, as the experiment does
+    calls_ns = form_ns = solves = 0
+    for controller_name in ("mpc", "lmpc"):
+        run = run_case(world, Case(controller_name, solver, "hot", "default", "paper",
+                                   constraints, form=form_name), RunOptions(laps=laps))
+        calls_ns += sum(int(row[call]) for row in run.rows)
+        form_ns += sum(int(row[form]) for row in run.rows)
+        solves += len(run.rows)
+    wall = time.perf_counter() - t0
+    floor, form_s = calls_ns / 1e9, form_ns / 1e9
+    print(f"whole experiment (LQR, MPC, {laps} LMPC lap(s)), {solver} on the {form_name} form, "
+          f"{constraints} constraints, {solves} solves: wall {wall:.1f} s; floor (the "
+          f"solver's own calls) {floor:.1f} s; the form's work {form_s:.1f} s; the harness's "
+          f"share (everything but the calls) {100 * (wall - floor) / wall:.1f} % of the wall "
+          f"time; load average {_load(load)} before, {_load(machine_load())} after")
+
+
+def _load(load):
+    return "unknown" if load is None else f"{load[0]:.1f}"
 
 if __name__ == "__main__":
     main()
