@@ -77,18 +77,29 @@ class SplitQP:
 
 
 class Split:
-    """Canonical rows sorted into equalities, general inequalities and variable bounds.
+    r"""Canonical rows sorted into equalities, general inequalities and variable bounds.
 
     With ``boxes=False`` the ``bounds`` rows count as general rows (for a solver that
-    would turn variable bounds into rows anyway, infinite ones included).
+    would turn variable bounds into rows anyway, infinite ones included). With
+    ``equal_bounds=True`` a ``bounds`` or general row whose bounds are equal now is an
+    equality row (as the stage-wise form poses the initial state, a fixed variable, and
+    LMPC's :math:`\mathbf 1^\top\lambda = 1`): an interior-point method takes it as an
+    equality, where equal bounds leave it no interior. :meth:`same_fixed` tells a step
+    whose rows so taken are no longer equalities.
     """
 
-    def __init__(self, qp: SparseQP, boxes: bool = True) -> None:
+    def __init__(self, qp: SparseQP, boxes: bool = True, equal_bounds: bool = False) -> None:
         layout, A = qp.layout, qp.A
         self.eq_rows = layout.rows_of_kind("equality")
+        self.fixed_rows = np.zeros(0, dtype=np.intp)
         if boxes:
             self.box_rows = layout.rows_of_kind("bounds")
             self.general_rows = layout.rows_of_kind("general")
+            if equal_bounds:
+                self.box_rows, fixed_box = _take_equal(qp, self.box_rows)
+                self.general_rows, fixed_general = _take_equal(qp, self.general_rows)
+                self.fixed_rows = np.union1d(fixed_box, fixed_general)
+                self.eq_rows = np.union1d(self.eq_rows, self.fixed_rows)
         else:
             self.box_rows = np.zeros(0, dtype=np.intp)
             self.general_rows = np.setdiff1d(np.arange(qp.m), self.eq_rows)
@@ -104,6 +115,11 @@ class Split:
         if np.unique(var).size != var.size:
             raise ValueError("Split: a variable has two 'bounds' rows")
         self.box_vars = var
+
+    def same_fixed(self, qp: SparseQP) -> bool:
+        """Whether every ``bounds`` row taken as an equality still has equal bounds."""
+        rows = self.fixed_rows
+        return bool(np.array_equal(qp.l[rows], qp.u[rows]))
 
     def split(self, qp: SparseQP) -> SplitQP:
         """The current values of ``qp`` in split form, in fresh arrays."""
@@ -135,6 +151,12 @@ class Split:
         y[self.general_rows] = z_general
         y[self.box_rows] = z_box[self.box_vars]
         return y
+
+
+def _take_equal(qp: SparseQP, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``rows`` apart: those whose bounds differ now, and those whose bounds are equal."""
+    equal = qp.l[rows] == qp.u[rows]
+    return rows[~equal], rows[equal]
 
 
 @dataclass(frozen=True)

@@ -68,3 +68,28 @@ def test_multistage_is_refused_off_the_stagewise_form(world):
     assert "\n" not in str(sparse.value)
     with pytest.raises(Unsupported, match="condensed form runs PIQP's DenseSolver"):
         make_backend("piqp", f.qp, form="condensed", settings={"kkt_solver": "sparse_ldlt"})
+
+
+@pytest.mark.parametrize("constraints", ["paper", "safe"])
+def test_the_initial_state_is_an_equality_on_the_stagewise_form(world, constraints):
+    """The stage-wise form's x0 = x(t) bound rows (equal bounds) go to PIQP as equality rows,
+    as the sparse form poses them: the two posings have the same equalities, bounds and
+    general rows, and the same optimum."""
+    from formulations.split import Split
+
+    f, qps = lmpc_qps(world, ConstraintForm.named(constraints), steps=[60, 700])
+    form = StagewiseForm(f.qp)
+    stagewise = with_form(make_backend("piqp", form.qp, mode="hot", profile="high",
+                                       form="stagewise"), form)
+    sparse = make_backend("piqp", f.qp, mode="cold", profile="high")
+    for step in qps:
+        update = to_update(f.qp, *step[:4])
+        f.qp.apply(update)
+        ours, theirs = stagewise.solve(update, None), sparse.solve(update, None)
+        obj, ref = f.qp.objective(ours.x), f.qp.objective(theirs.x)
+        assert abs(obj - ref) <= 1e-8 * max(1.0, abs(ref))
+    split, plain = stagewise.backend._split, Split(f.qp)
+    sizes = [(s.eq_rows.size, s.general_rows.size, s.box_rows.size) for s in (split, plain)]
+    assert sizes[0] == sizes[1]
+    x0 = form.qp.bounded[split.fixed_rows - form.stages.m]
+    assert set(range(form.stages.nx[0])) <= set(x0.tolist())

@@ -17,6 +17,9 @@ solution where there is no hint). Timing: ``solve_ns`` is ``d_ocp_qp_ipm_solve``
 ``--set hpipm.cond_horizon=N2`` solves the QP partially condensed into ``N2`` blocks
 (:mod:`qpbench.solvers.hpipm_cond`); its answer is expanded back to every stage, and
 ``solve_ns`` then holds the condensing, the solve and the expansion, all HPIPM's work.
+``--set hpipm.soft=1`` poses the ``safe`` form's exact-penalty tube slacks as HPIPM's own
+soft constraints (:mod:`qpbench.solvers.hpipm_soft`), the same QP with two inputs and two
+rows fewer a stage; off by default, since in the closed loop it took more iterations.
 """
 
 from __future__ import annotations

@@ -5,7 +5,10 @@ On the sparse form it is PIQP's ``SparseSolver``; on the condensed form its
 On the stage-wise form it is the ``SparseSolver`` again, with its KKT solver following
 the form: ``sparse_multistage``, which finds the QP's stage blocks in the variables' order
 and factorises the block-tridiagonal KKT system stage by stage, is the form's default and
-is refused on the other forms (:meth:`PIQPBackend.form_refuses`).
+is refused on the other forms (:meth:`PIQPBackend.form_refuses`). The stage-wise form
+poses the initial state as bounds with equal sides and LMPC's sum of the safe-set weights
+as a general row with equal sides; PIQP takes those as equality rows, as the sparse form
+poses them (equal bounds leave an interior-point method no interior).
 Both solvers' ``update`` take ``P`` in place (``update(P=...)``, the setup's pattern), so
 hot mode holds on a sequence whose ``P`` changes, as the condensed form of time-varying
 stages does: the step's ``P`` goes in with the rest, and an interior-point method
@@ -107,8 +110,9 @@ class PIQPBackend(Backend):
         if self.form == "condensed":
             self._setup_dense()
             return
-        if not hasattr(self, "_split"):
-            self._split = Split(self.qp)
+        split: Split | None = getattr(self, "_split", None)
+        if split is None or not split.same_fixed(self.qp):
+            self._split = Split(self.qp, equal_bounds=self.form == "stagewise")
         s = self._split.split(self.qp)
         self._s = s
         solver = piqp.SparseSolver()
@@ -134,6 +138,9 @@ class PIQPBackend(Backend):
             p.refresh(self.qp)
             self._solver.update(P=p.P if changes else None, c=update.q, A=p.A_eq, b=p.b,
                                 G=p.G, h_l=p.h_l, h_u=p.h_u, x_l=p.x_l, x_u=p.x_u)
+            return
+        if not self._split.same_fixed(self.qp):
+            self._setup()  # a fixed variable that no longer is: new rows
             return
         s = self._s
         self._split.refresh(self.qp, s)  # s.P is the QP's own P, current
