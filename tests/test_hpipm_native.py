@@ -297,3 +297,14 @@ def test_soft_constraints_take_the_slacks_out_of_the_stages(world):
     with pytest.raises(Unsupported, match="soft needs exact-penalty slacks"):
         make_backend("hpipm", StagewiseForm(paper.qp).qp, form="stagewise",
                      settings={"soft": 1}).solve(form.update(update), None)
+
+
+def test_soft_constraints_with_partial_condensing(world):
+    """HPIPM's partial condensing carries the soft constraints: the same optimum."""
+    f, qps = steps_of(world, "lmpc", "safe")
+    plain = [r for r, _, _ in solved(f, qps, mode="cold")]
+    settings = {"soft": 1, "cond_horizon": 8}
+    for (ours, _, why), theirs in zip(solved(f, qps, mode="hot", settings=settings), plain):
+        assert ours.status is Status.SOLVED and why == "", (ours.message, why)
+        obj, ref = f.qp.objective(ours.x), f.qp.objective(theirs.x)
+        assert abs(obj - ref) <= 1e-9 * max(1.0, abs(ref))

@@ -172,6 +172,8 @@ def _find(qp: StagewiseQP) -> list[Slack]:
     """The exact-penalty slacks of ``qp`` (module docstring), in column order."""
     stages = qp.stages
     assert stages is not None
+    if qp.P_changes:
+        return []  # a slack's cost could become quadratic
     A = qp.A
     P_full = qp.P_full()
     changing = np.zeros(A.nnz, dtype=bool)
@@ -190,7 +192,9 @@ def _find(qp: StagewiseQP) -> list[Slack]:
             slack = _slack(qp, j, k, rows, values, bound_of[j], general[k])
             if slack is not None:
                 found.append(slack)
-    return found
+    rows = [r for x in found for r in (x.lower, x.upper)]
+    shared = {r for r in rows if rows.count(r) > 1}
+    return [x for x in found if x.lower not in shared and x.upper not in shared]
 
 
 def _slack(qp: StagewiseQP, j: int, k: int, rows: np.ndarray, values: np.ndarray,
@@ -207,6 +211,8 @@ def _slack(qp: StagewiseQP, j: int, k: int, rows: np.ndarray, values: np.ndarray
     if qp.l[bound] != 0 or not np.isposinf(qp.u[bound]) or qp.q[j] < 0:
         return None
     row1, row2 = qp.A.getrow(r1), qp.A.getrow(r2)
+    row1.sort_indices()
+    row2.sort_indices()
     rest1, rest2 = row1.indices != j, row2.indices != j
     if not (np.array_equal(row1.indices[rest1], row2.indices[rest2])
             and np.array_equal(row1.data[rest1], row2.data[rest2])):
