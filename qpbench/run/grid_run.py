@@ -24,7 +24,8 @@ from qpbench.run.cases import DEFAULTS
 from qpbench.run.summary import SOLVES_COLUMNS, CaseRun
 from qpbench.run.sweep_file import Point
 from qpbench.run.tradeoff_exec import execute
-from qpbench.solvers import backend_class
+from qpbench.solvers import builds
+from qpbench.solvers import versions as solver_versions
 from qpbench.world.track_file import bundled_tracks, load_track
 
 
@@ -47,7 +48,7 @@ def where(how: Execution) -> str:
 def versions_of(points: list[Point]) -> dict[str, str]:
     """The versions of the backends the points fly."""
     solvers = sorted({p.case.solver for p in points if p.case.solver})
-    return {name: backend_class(name).version() for name in solvers}
+    return solver_versions(solvers)
 
 
 def stored_grid(out: Path, key: str, purpose: str) -> dict[str, Any]:
@@ -73,7 +74,8 @@ def grid_writer(out: Path, argv: list[str], key: str, info: dict[str, Any], trac
         writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
         return writer
     track_file = None if track_name in bundled_tracks() else str(Path(track_name).resolve())
-    meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "track": track,
+    meta = {**metadata(["qpbench", *argv], versions, builds(list(versions))), "threads": 1,
+            "track": track,
             "inputs": run_inputs(track, track_name, track_file),
             key: {**info, "ran_on": where(how),
                   "parallel_load": how.scheduler is not None or how.jobs > 1}}

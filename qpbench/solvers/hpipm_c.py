@@ -11,7 +11,9 @@ passed by pointer, and :class:`Struct` holds a struct's bytes and its memory tog
 from __future__ import annotations
 
 import ctypes
+import importlib.metadata
 import importlib.util
+import re
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +27,10 @@ STATUS_NAMES = ("success", "maximum number of iterations reached", "minimum step
 
 DIM_FIELDS = ("nx", "nu", "nbx", "nbu", "ng", "ns", "nbxe", "nbue", "nge")
 QP_FIELDS = ("A", "B", "b", "Q", "S", "R", "q", "r", "lbx", "lbx_mask", "ubx", "ubx_mask",
-             "lbu", "lbu_mask", "ubu", "ubu_mask", "C", "D", "lg", "lg_mask", "ug", "ug_mask")
+             "lbu", "lbu_mask", "ubu", "ubu_mask", "C", "D", "lg", "lg_mask", "ug", "ug_mask",
+             "Zl", "Zu", "zl", "zu", "lls", "lls_mask", "lus", "lus_mask")
 """The ``d_ocp_qp_set_FIELD(stage, double *, qp)`` setters the backend uses."""
-INDEX_FIELDS = ("idxbx", "idxbu", "idxe")
+INDEX_FIELDS = ("idxbx", "idxbu", "idxe", "idxs")
 """The ``d_ocp_qp_set_FIELD(stage, int *, qp)`` setters."""
 ARG_DOUBLES = ("mu0", "alpha_min", "tol_stat", "tol_eq", "tol_ineq", "tol_comp", "reg_prim")
 ARG_INTS = ("iter_max", "warm_start", "pred_corr", "cond_pred_corr", "split_step", "ric_alg")
@@ -42,19 +45,21 @@ def _directory() -> Path:
     return Path(next(iter(spec.submodule_search_locations)))
 
 
-def _load() -> tuple[ctypes.CDLL, str]:
-    """``libhpipm`` (``libblasfeo`` loaded first, globally, for its symbols) and the directory."""
+def _load() -> tuple[ctypes.CDLL, ctypes.CDLL, str]:
+    """``libhpipm``, ``libblasfeo`` (loaded first, globally, for its symbols), the directory."""
     where = _directory()
     for name in ("libblasfeo.so", "libhpipm.so"):
         if not (where / name).exists():
             raise ImportError(f"the installed casadi has no {name} in {where}")
     try:
-        ctypes.CDLL(str(where / "libblasfeo.so"), mode=ctypes.RTLD_GLOBAL)
+        blasfeo = ctypes.CDLL(str(where / "libblasfeo.so"), mode=ctypes.RTLD_GLOBAL)
         lib = ctypes.CDLL(str(where / "libhpipm.so"))
     except OSError as exc:
         raise ImportError(f"HPIPM's libraries in {where} do not load: {exc}") from exc
     _declare(lib)
-    return lib, str(where)
+    blasfeo.blasfeo_processor_library_features.restype = None
+    blasfeo.blasfeo_processor_library_features.argtypes = [_PTR]
+    return lib, blasfeo, str(where)
 
 
 def _declare(lib: ctypes.CDLL) -> None:
@@ -75,6 +80,18 @@ def _declare(lib: ctypes.CDLL) -> None:
         "d_ocp_qp_ipm_solve": (None, [_PTR] * 4),
         "d_ocp_qp_ipm_get_status": (None, [_PTR, _PTR]),
         "d_ocp_qp_ipm_get_iter": (None, [_PTR, _PTR]),
+        "d_ocp_qp_ipm_get_stat": (None, [_PTR, _PTR]),
+        "d_ocp_qp_ipm_get_stat_m": (None, [_PTR, _PTR]),
+        "d_part_cond_qp_arg_memsize": (_SIZE, [_INT]),
+        "d_part_cond_qp_arg_create": (None, [_INT, _PTR, _PTR]),
+        "d_part_cond_qp_arg_set_default": (None, [_PTR]),
+        "d_part_cond_qp_compute_block_size": (None, [_INT, _PTR]),
+        "d_part_cond_qp_compute_dim": (None, [_PTR, _PTR, _PTR]),
+        "d_part_cond_qp_ws_memsize": (_SIZE, [_PTR] * 4),
+        "d_part_cond_qp_ws_create": (None, [_PTR] * 6),
+        "d_part_cond_qp_cond": (None, [_PTR] * 4),
+        "d_part_cond_qp_cond_sol": (None, [_PTR] * 6),
+        "d_part_cond_qp_expand_sol": (None, [_PTR] * 5),
     }
     sig.update({f"d_ocp_qp_dim_set_{f}": (None, [_INT, _INT, _PTR]) for f in DIM_FIELDS})
     sig.update({f"d_ocp_qp_set_{f}": (None, [_INT, _PTR, _PTR])
@@ -91,7 +108,36 @@ def _declare(lib: ctypes.CDLL) -> None:
         fn.restype, fn.argtypes = restype, argtypes
 
 
-LIB, DIRECTORY = _load()
+LIB, BLASFEO, DIRECTORY = _load()
+
+_FEATURES = {0x1: "AVX", 0x2: "AVX2", 0x4: "FMA", 0x8: "SSE3", 0x100: "VFPv3/NEON"}
+"""BLASFEO's ``BLASFEO_PROCESSOR_FEATURES`` flags (``blasfeo_processor_features.h``)."""
+_TARGET = re.compile(r"#define\s+TARGET_((?:X64|X86|ARMV\w+?)_\w+|GENERIC)\b")
+"""A target name among the ``TARGET_`` macros of ``blasfeo_target.h`` (not ``NEED_FEATURE``)."""
+
+
+def build() -> dict[str, str]:
+    """What the libraries are: BLASFEO's version (from its file name), target and features.
+
+    The target is the one ``blasfeo_target.h`` (shipped beside the libraries, written by
+    BLASFEO's build) defines; the instruction sets the library needs are the library's own
+    answer (``blasfeo_processor_library_features``): none for a generic build, which is
+    then plain C at the x86-64 baseline (SSE2).
+    """
+    files = sorted(p.name for p in Path(DIRECTORY).glob("libblasfeo.so.*.*"))
+    version = files[-1].removeprefix("libblasfeo.so.") if files else "unknown"
+    header = Path(DIRECTORY) / "include" / "blasfeo_target.h"
+    try:
+        targets = _TARGET.findall(header.read_text(errors="replace"))
+    except OSError:
+        targets = []
+    flags = ctypes.c_int(0)
+    BLASFEO.blasfeo_processor_library_features(ctypes.byref(flags))
+    needs = [name for bit, name in _FEATURES.items() if flags.value & bit]
+    casadi = importlib.metadata.version("casadi")
+    return {"hpipm": f"the casadi {casadi} wheel's (HPIPM exports no version)",
+            "blasfeo": version, "blasfeo_target": ", ".join(targets) or "unknown",
+            "blasfeo_needs": ", ".join(needs) or "none (no AVX, AVX2, FMA or SSE3)"}
 
 
 class Struct:
@@ -110,12 +156,13 @@ class Struct:
 
 
 def dims(nx: list[int], nu: list[int], nbx: list[int], nbu: list[int], ng: list[int],
-         nbxe: list[int], nbue: list[int], nge: list[int]) -> Struct:
-    """A ``d_ocp_qp_dim`` of ``len(nx) - 1`` stage transitions, no soft constraints."""
+         nbxe: list[int], nbue: list[int], nge: list[int], ns: list[int] | None = None
+         ) -> Struct:
+    """A ``d_ocp_qp_dim`` of ``len(nx) - 1`` stage transitions, ``ns`` soft constraints."""
     N = len(nx) - 1
     dim = Struct("_dim", N)
     LIB.d_ocp_qp_dim_create(N, dim.ptr, dim.mem)
-    values = {"nx": nx, "nu": nu, "nbx": nbx, "nbu": nbu, "ng": ng, "ns": [0] * (N + 1),
+    values = {"nx": nx, "nu": nu, "nbx": nbx, "nbu": nbu, "ng": ng, "ns": ns or [0] * (N + 1),
               "nbxe": nbxe, "nbue": nbue, "nge": nge}
     for field in DIM_FIELDS:
         setter = getattr(LIB, f"d_ocp_qp_dim_set_{field}")
