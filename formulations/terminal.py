@@ -21,7 +21,7 @@ Three forms (:class:`TerminalSlack`), each a cost :math:`\sum_i c_i(\mu_i)`:
 In ``l1`` and ``huber`` the marginal cost of :math:`\mu_i` is at most :math:`w_i`, so the
 terminal rows' multipliers are confined to :math:`[-w_i, w_i]`, and with them those of the
 rows the terminal state depends on, the track rows included: what lets a finite exact
-track penalty be exact (README, The constraint forms).
+track penalty be exact (docs/constraints.md).
 """
 
 from __future__ import annotations

@@ -253,8 +253,8 @@ def recorded(world):
 
 
 STALLS_ON_SAFE = {"proxsuite"}
-"""Backends that stall on the safe form's nearly-LP QPs at their shipped settings (see the
-README): seconds per solve, so those cases of the recorded sequence are ``slow``."""
+"""Backends that stall on the safe form's nearly-LP QPs at their shipped settings (see
+docs/backends.md): seconds per solve, so those cases of the recorded sequence are ``slow``."""
 
 
 def _recorded_case(param, form):

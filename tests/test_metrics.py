@@ -93,7 +93,7 @@ def test_no_duals_are_not_credited(world):
 
 SETTINGS = {"proxsuite": {"default_rho": 0.01, "max_iter": 200, "max_iter_in": 200,
                           "update_preconditioner": True}}
-"""The settings the README gives for ProxQP. At its shipped ones its solve of the safe
+"""The settings docs/backends.md gives for ProxQP. At its shipped ones its solve of the safe
 form's QP hangs on the data's last bits: with the states scaled by 1 +- 1e-15 it took
 1175 to 2225 iterations, and once did not return in 15 s (the hang of upstream issue
 #63). With these it took 407 to 518 in the same six runs."""

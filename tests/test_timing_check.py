@@ -22,7 +22,8 @@ from qpbench.report.timing_check import (
 
 DATA = Path(__file__).parent / "data" / "small-run"
 BENCH = Path(__file__).parent.parent / "benchmarks"
-MEASURED = {  # benchmarks/timing.py, 11 runs of identical code under load (README, CI section)
+# benchmarks/timing.py, 11 runs of identical code under load (docs/measurements.md, timing)
+MEASURED = {
     "piqp/hot/default": [1.2148, 1.2168, 1.1973, 1.1942, 1.2095, 1.2131, 1.1856, 1.1878,
                          1.2020, 1.1799, 1.1837],
     "osqp/hot/default": [0.4160, 0.4287, 0.4220, 0.4186, 0.4192, 0.4188, 0.4284, 0.4265,

@@ -37,7 +37,7 @@ profiles: default (the solver's own settings), low, mid, high (its absolute tole
   stationarity within it, and at most one step (0.05 s) of lap time above the optimum.
 constraint forms: paper (the authors' QP: quadratic slacks, the tube in the paper's cost
   units), safe (an exact form: a 0.5 m margin inside the tube, an exact L1 tube penalty,
-  a Huber terminal slack, costs in steps of lap time). README: "The constraint forms"."""
+  a Huber terminal slack, costs in steps of lap time). docs/constraints.md."""
 """The head of ``qpbench run --help``."""
 RUN_EPILOG = """\
 examples:

@@ -7,7 +7,7 @@ file's tilt, tilt rate and thrust range), and the LQR lap that starts LMPC is fl
 its inputs clipped into them (:class:`~qpbench.control.lqr.SaturatedLQR`).
 
 Also the QP formulations of MPC and LMPC with the paper's settings (NOTES) in both
-constraint forms (README, The constraint forms), so every case of an experiment is built
+constraint forms (docs/constraints.md), so every case of an experiment is built
 the same way: ``paper``, the authors' QP to the letter, and ``safe``, exact penalties, a
 tube 0.5 m inside the true one and LMPC's cost in steps of lap time.
 """
@@ -62,13 +62,13 @@ COST_UNIT = GAMMA_SS * DT
 """The safe form's LMPC cost unit: one step of lap time (500 in the paper's units)."""
 RHO_MPC = 2e5
 """The safe form's exact track penalty of MPC, per metre of MPC's cost: on every QP of
-PIQP's MPC lap the optimum kept to the rows wherever they could hold (README)."""
+PIQP's MPC lap the optimum kept to the rows wherever they could hold (docs/constraints.md)."""
 RHO_LMPC = 1e3
 """The safe form's exact track penalty of LMPC, steps of lap time per metre: the largest
-that any QP of PIQP's five LMPC laps needed to be exact (README, The constraint forms)."""
+that any QP of PIQP's five LMPC laps needed to be exact (docs/constraints.md)."""
 W_MU_LMPC = 20.0
 """The safe form's cap on LMPC's marginal terminal cost, steps per unit of state: the 99th
-percentile of the hard terminal rows' multipliers (README)."""
+percentile of the hard terminal rows' multipliers (docs/constraints.md)."""
 Q_MU_STEPS = Q_MU_LMPC / COST_UNIT
 """The paper's terminal weight in steps: below its cap the safe form's Huber term is the
 paper's quadratic one."""

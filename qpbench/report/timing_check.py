@@ -19,7 +19,8 @@ over 11 measurements of identical code at c5d6eee (20 repeats, turns of 10 QPs):
 largest ratio between two of them was 1.031 (PIQP) and 1.036 (OSQP) normalised, 1.096
 and 1.111 raw. A limit of 1.25 is about as far above that spread as a 1.5x slowdown is
 above it: identical code fails only on noise 1.21 times the largest seen, a 1.5x
-slowdown passes only on noise 1.2 times. See the README's CI section for the figures.
+slowdown passes only on noise 1.2 times. See docs/measurements.md (The timing check) for
+the figures.
 """
 
 from __future__ import annotations

@@ -27,7 +27,8 @@ LAP_MARGIN = 0.01
 """Largest share by which a sufficient point's last lap may be slower than the reference's.
 
 One-sided: a faster lap is no loss. LMPC's minimiser is not unique, so exact solvers learn
-laps a few per cent apart (README, Forms), and an exact active-set solver's faster lap
+laps a few per cent apart (docs/measurements.md, Thirty laps per solver and form), and an
+exact active-set solver's faster lap
 judged against an interior-point reference is a difference of optimal vertices, not of
 accuracy; what a loose answer could gain by cutting the tube, the tube margin judges."""
 TUBE_MARGIN_M = 0.1

@@ -1,7 +1,7 @@
 """A backend in a guard process, so that a solve that never returns costs one step.
 
 Some solvers can loop for ever inside one solve whatever their iteration limits say (ProxQP
-0.8's sparse solver does, once a NaN reaches its line search: see the README). In the
+0.8's sparse solver does, once a NaN reaches its line search: see docs/backends.md). In the
 closed loop such a solve would stall the case until its wall-clock limit. A
 :class:`GuardedBackend` runs the real backend in a forked child process and waits for each
 answer at most ``limit_s`` seconds. A solve that does not answer in time ends as

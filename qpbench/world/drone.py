@@ -3,7 +3,7 @@
 The model is :math:`x_{k+1} = A x_k + B u_k + C` with ten states and three inputs. Each
 horizontal axis is a block ``[x, dx, th, dth]``; the vertical axis is ``[x3, dx3]`` with
 x3 pointing up. The sampling period used for lap times is 0.05 s (the paper's convention,
-see the README), although the position rows integrate velocity with 0.025 per step.
+see docs/paper.md, Conventions), although the position rows integrate velocity with 0.025 per step.
 """
 
 from __future__ import annotations
