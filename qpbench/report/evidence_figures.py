@@ -16,7 +16,8 @@ import numpy as np
 
 from qpbench.report.figures import blank_figure, save_figure, unwrapped
 from qpbench.report.inputs import SolveTable
-from qpbench.report.lap_figures import LQR_COLOUR, Flown
+from qpbench.report.lap_figures import Flown
+from qpbench.report.palette import solver_colour
 from qpbench.world.geometry import Centreline
 from qpbench.world.track import Track
 
@@ -45,7 +46,7 @@ def accuracy_vs_time(replays: list[dict[str, Any]], colours: dict[str | None, st
             med, p99, err, worst = (max(v, 1e-12) for v in point)
             ax.errorbar([med], [err], xerr=[[0.0], [p99 - med]], yerr=[[0.0], [worst - err]],
                         fmt=_MARKERS.get(e.get("profile", ""), "o"), capsize=2,
-                        color=colours.get(e.get("solver"), LQR_COLOUR), label=e["id"])
+                        color=solver_colour(e.get("solver")), label=e["id"])
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("call median, whisker to p99 (ms)")
@@ -69,7 +70,7 @@ def calls_per_lap(cases: list[dict[str, Any]], tables: dict[str, SolveTable],
         laps = np.unique(t.lap[np.isfinite(t.lap)])
         med = [np.median(t.call_ms[t.lap == lap]) for lap in laps]
         p99 = [np.quantile(t.call_ms[t.lap == lap], 0.99) for lap in laps]
-        colour = colours.get(c.get("solver"), LQR_COLOUR)
+        colour = solver_colour(c.get("solver"))
         ax.plot(laps, med, marker="o", ms=3, color=colour, label=f"{c['id']} median")
         ax.plot(laps, p99, ls=":", color=colour, label=f"{c['id']} p99")
     ax.axhline(50.0, color="k", ls=":", lw=1, label="50 ms sampling period")
@@ -104,7 +105,7 @@ def calls_along_lap(laps: list[Flown], steps: dict[str, np.ndarray],
         for lap in (f for f in shown if f.controller == controller):
             s = unwrapped(lap.traces["s"], track.length)
             calls = steps[lap.label][: s.size]
-            ax.plot(s[: calls.size], calls, lw=0.8, color=colours.get(lap.solver, LQR_COLOUR),
+            ax.plot(s[: calls.size], calls, lw=0.8, color=solver_colour(lap.solver),
                     label=lap.label)
         ax.set_yscale("log")
         ax.set_ylabel(f"{controller.upper()} call (ms)")

@@ -20,6 +20,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from qpbench.report.palette import label_solver, line_styles, solver_colour
 from qpbench.results.files import atomic_write
 
 PAPER_LMPC_S = 59.05
@@ -68,11 +69,13 @@ def learning_curves(curves: dict[str, list[float]], first: float | None, path: P
     """
     fig = blank_figure(7.5, 4.2)
     ax = fig.subplots()
+    styles = line_styles(curves)
     for label, times in curves.items():
         laps = np.arange(1, len(times) + 1)
         if first is not None:
             laps, times = np.r_[0, laps], [first, *times]
-        ax.plot(laps, times, marker="o", ms=3, lw=1.2, label=label)
+        colour, dash = styles[label]
+        ax.plot(laps, times, marker="o", ms=3, lw=1.2, label=label, color=colour, ls=dash)
     ax.axhline(PAPER_LMPC_S, color="0.5", ls=":", lw=1, label="paper, lap 30 (OSQP)")
     if optimal is not None:
         ax.axhline(optimal, color="k", ls="--", lw=1, label=f"time-optimal lap ({optimal:.2f} s)")
@@ -93,15 +96,17 @@ def solve_times(times: dict[str, np.ndarray], path: Path,
                 colours: dict[str | None, str] | None = None) -> Path:
     """Empirical distribution of each case's solve times (log scale).
 
-    A case id ``controller/solver/...`` takes its solver's colour from ``colours`` and a
-    line style per controller (solid MPC, dashed LMPC).
+    A case id ``controller/solver/...`` takes its solver's colour (``colours`` where it
+    names one, else :func:`~qpbench.report.palette.solver_colour`) and a line style per
+    controller (solid MPC, dashed LMPC).
     """
     fig = blank_figure(7.5, 4.2)
     ax = fig.subplots()
     for label, t in times.items():
         t = np.sort(t[np.isfinite(t) & (t > 0)])
         parts = label.split("/")
-        colour = (colours or {}).get(parts[1] if len(parts) > 1 else None)
+        solver = label_solver(label)
+        colour = (colours or {}).get(solver) or solver_colour(solver)
         style = "--" if parts[0] == "lmpc" else "-"
         if t.size:
             ax.step(t, np.arange(1, t.size + 1) / t.size, where="post", lw=1.2, label=label,
@@ -120,8 +125,10 @@ def performance_profile(tau: list[float], shares: dict[str, list[float]], path: 
     """Dolan-More performance profiles of the replayed sequence."""
     fig = blank_figure(7.5, 4.2)
     ax = fig.subplots()
+    styles = line_styles(shares)
     for label, share in shares.items():
-        ax.step(tau, share, where="post", lw=1.2, label=label)
+        colour, dash = styles[label]
+        ax.step(tau, share, where="post", lw=1.2, label=label, color=colour, ls=dash)
     ax.set_xscale("log")
     ax.set_xlabel("tau: within this factor of the fastest solver on a QP")
     ax.set_ylabel("share of QPs solved")
@@ -141,11 +148,15 @@ def sweep_plot(param: str, series: dict[str, list[tuple[float, float, float]]],
     """
     fig = blank_figure(7.5, 6.0)
     top, bottom = fig.subplots(2, 1, sharex=True)
+    styles = line_styles(series)
     for label, points in series.items():
         points = sorted(points)
         x = [p[0] for p in points]
-        top.plot(x, [p[1] for p in points], marker="o", lw=1.2, label=label)
-        bottom.plot(x, [p[2] for p in points], marker="o", lw=1.2, label=label)
+        colour, dash = styles[label]
+        top.plot(x, [p[1] for p in points], marker="o", lw=1.2, label=label, color=colour,
+                 ls=dash)
+        bottom.plot(x, [p[2] for p in points], marker="o", lw=1.2, label=label, color=colour,
+                    ls=dash)
     top.set_ylabel("median call + form (ms)")
     top.set_yscale("log")
     bottom.set_ylabel("last lap (s)")

@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 
 from qpbench.errors import ConfigError, ResultsError
 from qpbench.report.choice import call_ms
+from qpbench.report.palette import line_styles
 from qpbench.report.timing_check import find_timing, load_timing, normalised
 from qpbench.results.files import atomic_write, load_results
 from qpbench.results.laps import last_lap_time
@@ -127,9 +128,11 @@ def draw(h: History, path: Path) -> Path:
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     xs = list(range(1, len(h.runs) + 1))
+    styles = line_styles(h.series)
     for key, values in h.series.items():
         ys = [math.nan if v is None else v for v in values]
-        ax.plot(xs, ys, marker="o", label=key)
+        colour, dash = styles[key]
+        ax.plot(xs, ys, marker="o", label=key, color=colour, ls=dash)
     ax.set_xticks(xs, [f"#{x}" for x in xs])
     ax.set_xlabel("run, in the order given (see the table for each one)")
     ax.set_ylabel(METRICS[h.metric][0])

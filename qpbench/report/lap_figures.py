@@ -1,7 +1,7 @@
 """The paper's lap figures for every solver: Fig. 1 (3D, with the tube), Fig. 3 and Fig. 4.
 
 Each flown lap is a :class:`Flown`: its controller, its solver (None for LQR) and its
-traces. Every solver keeps one colour in every figure of a report (:func:`solver_colours`);
+traces. Every solver keeps one colour in every figure (:mod:`qpbench.report.palette`);
 Figs. 3 and 4 are small multiples, one panel per controller, one line per solver.
 """
 
@@ -14,13 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from qpbench.report.figures import blank_figure, save_figure, unwrapped
+from qpbench.report.palette import LQR_COLOUR, solver_colour
 from qpbench.world.geometry import Centreline
 from qpbench.world.track import Track
-
-LQR_COLOUR = "0.2"
-"""The colour of the LQR lap (no solver)."""
-_PALETTE = ("tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
-            "tab:olive", "tab:cyan", "tab:blue", "tab:gray")
 
 
 @dataclass(frozen=True)
@@ -34,10 +30,9 @@ class Flown:
 
 
 def solver_colours(solvers: Sequence[str | None]) -> dict[str | None, str]:
-    """One colour per solver, by name order (so the same run draws the same colours)."""
-    names = sorted({s for s in solvers if s})
+    """Each solver's colour (:func:`qpbench.report.palette.solver_colour`), and LQR's."""
     colours: dict[str | None, str] = {None: LQR_COLOUR}
-    colours.update({name: _PALETTE[i % len(_PALETTE)] for i, name in enumerate(names)})
+    colours.update({name: solver_colour(name) for name in solvers if name})
     return colours
 
 

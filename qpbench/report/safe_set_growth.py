@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from qpbench.report.figures import blank_figure, save_figure
+from qpbench.report.palette import line_styles
 from qpbench.results.laps import finished_times, last_lap_time
 
 PAPER_K_SS = 60
@@ -58,9 +59,12 @@ def growth_figure(series: dict[str, list[tuple[int, float]]], path: Path) -> Pat
     """Median call against L K_SS per solver setting, log-log, with each fitted exponent."""
     fig = blank_figure(7.0, 4.2)
     ax = fig.subplots()
+    styles = line_styles(series)
     for label, points in series.items():
         n, t = zip(*points)
-        ax.plot(n, t, marker="o", ms=4, lw=1.2, label=f"{label} (b = {exponent(points):.2f})")
+        colour, dash = styles[label]
+        ax.plot(n, t, marker="o", ms=4, lw=1.2, label=f"{label} (b = {exponent(points):.2f})",
+                color=colour, ls=dash)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("safe-set points L x K_SS")

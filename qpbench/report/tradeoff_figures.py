@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 from matplotlib.ticker import FuncFormatter, NullFormatter
 
 from qpbench.report.figures import blank_figure, save_figure
+from qpbench.report.palette import DASHES, solver_colour
 from qpbench.report.tradeoff_answers import Group, call, last_lap
 
 if TYPE_CHECKING:
@@ -53,7 +54,8 @@ def lap_vs_ladder(gs: list[Group], axis: str, path: Path) -> Path:
         pts = [(e["params"]["value"], last_lap(e, g.laps)) for e in g.axis(axis)]
         pts = [(x, y) for x, y in pts if y is not None]
         if pts:
-            ax.plot(*zip(*pts), marker="o", lw=1.2, label=f"{g.solver} ({g.constraints})")
+            ax.plot(*zip(*pts), marker="o", lw=1.2, label=f"{g.solver} ({g.constraints})",
+                    color=solver_colour(g.solver), ls=_dash(g.constraints))
     _references(ax, gs)
     ax.set_xscale("log")
     if axis == "tolerance":
@@ -79,7 +81,8 @@ def pareto(gs: list[Group], path: Path) -> Path:
         every.setdefault(g.constraints, []).extend(pts)
         if pts:
             ax.scatter([x for x, _ in pts], [y for _, y in pts], s=18,
-                       label=f"{g.solver} ({g.constraints})")
+                       label=f"{g.solver} ({g.constraints})", color=solver_colour(g.solver),
+                       marker="o" if g.constraints == "paper" else "^")
     for number, (constraints, pts) in enumerate(sorted(every.items())):
         front = front_of(pts)
         if front:
@@ -91,6 +94,11 @@ def pareto(gs: list[Group], path: Path) -> Path:
     ax.set_ylabel("last lap (s)")
     _finish(ax)
     return save_figure(fig, path)
+
+
+def _dash(constraints: str) -> str:
+    """One dash per constraint form, so a solver's two forms share its colour apart."""
+    return DASHES[0] if constraints == "paper" else DASHES[1]
 
 
 def _finish(ax: Axes) -> None:
