@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from qpbench.cli.main import main
-from qpbench.cli.parser import SUBCOMMANDS
+from qpbench.cli import texts
+from qpbench.cli.main import _with_default_command, main
+from qpbench.cli.parser import SUBCOMMANDS, build_parser
 from qpbench.solvers import MODES, PROFILES
 
 
@@ -86,3 +87,33 @@ def test_the_command_does_not_load_the_optional_casadi_until_it_is_needed():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True, timeout=120)
     assert done.stdout.strip() == "False"
+
+
+def _examples(text: str) -> list[tuple[list[str], str]]:
+    """Each example of a help epilog: the command's argv and what its text says it runs."""
+    out: list[tuple[list[str], str]] = []
+    for line in text.splitlines():
+        if line.startswith("  qpbench "):
+            out.append((line.split()[1:], ""))
+        elif line.startswith("      ") and out:
+            out[-1] = (out[-1][0], f"{out[-1][1]} {line.strip()}".strip())
+    return out
+
+
+@pytest.mark.parametrize("epilog", [texts.EPILOG, texts.RUN_EPILOG], ids=["top", "run"])
+def test_every_example_says_what_it_runs_and_runs_what_it_says(epilog):
+    examples = _examples(epilog)
+    assert len(examples) >= 4
+    parser = build_parser()
+    for argv, said in examples:
+        assert said, f"'qpbench {' '.join(argv)}' has no words saying what it runs"
+        args = parser.parse_args(_with_default_command(argv))
+        if args.command != "run":
+            continue
+        forms = args.constraints.split(",")
+        if "paper's experiment" in said or "as its authors posed it" in said:
+            assert forms == ["paper"], argv
+        if "safe form" in said:
+            assert "safe" in forms, argv
+        if "both constraint forms" in said:
+            assert sorted(forms) == ["paper", "safe"], argv

@@ -12,11 +12,19 @@ options are listed by 'qpbench run --help'."""
 """The head of ``qpbench --help``."""
 EPILOG = """\
 examples:
-  qpbench --solvers piqp,osqp             the paper's experiment with two solvers
-  qpbench --solvers all --laps 5          every installed solver, five LMPC laps
-  qpbench list                            which solvers are installed, and their modes
-  qpbench compare BASE_DIR NEW_DIR        CI: exit 1 on a regression
-  qpbench report qpbench-results          re-render the report from a run's files
+  qpbench --solvers piqp,osqp --constraints paper
+      the paper's experiment as its authors posed it (their quadratic slacks), PIQP and
+      OSQP side by side: LQR lap, MPC lap, 30 LMPC laps
+  qpbench --solvers piqp,osqp
+      the same laps in the safe form (the default: an exact tube with a 0.5 m margin)
+  qpbench --solvers all --laps 5
+      every installed solver, safe form, five LMPC laps
+  qpbench list
+      which solvers are installed, their versions and modes
+  qpbench compare BASE_DIR NEW_DIR
+      CI: per-case ratios of two runs, exit 1 on a regression
+  qpbench report qpbench-results
+      re-render report.md and its figures from a run's files
 
 exit codes: 0 success; 1 a comparison found a regression; 2 bad usage or bad input (one
 line on stderr); 130 interrupted (Ctrl-C), 143 terminated (SIGTERM). An interrupted run
@@ -42,7 +50,11 @@ constraint forms: paper (the authors' QP: quadratic slacks, the tube in the pape
 RUN_EPILOG = """\
 examples:
   qpbench run --solvers piqp,osqp --constraints paper,safe
+      both constraint forms with PIQP and OSQP: the paper's QP and the exact one
   qpbench run --solvers osqp --profiles default,high --modes hot,cold --laps 10
+      OSQP at its own and at 1e-9 tolerances, hot and cold, 10 LMPC laps (safe form)
   qpbench run --solvers clarabel --track loop --controllers lqr,mpc --no-replay
-  qpbench run --resume qpbench-results"""
+      the LQR and MPC laps of the bundled loop track with Clarabel, no open-loop replay
+  qpbench run --resume qpbench-results
+      finish an interrupted run with its own options, keeping its finished cases"""
 """The tail of ``qpbench run --help``."""
