@@ -156,18 +156,19 @@ def test_lap_lines_estimate_the_time_left_from_the_laps_flown(caplog):
 
     from qpbench.cli.progress import RunProgress
 
-    ticks = iter([100.0, 130.0, 150.0, 400.0, 410.0])
+    ticks = iter([100.0, 130.0, 150.0, 400.0, 405.0, 410.0, 420.0, 430.0])
     plain = RunProgress(quiet=False, terminal=False, clock=lambda: next(ticks))
     case, lap = SimpleNamespace(id="lmpc/x"), SimpleNamespace(lap_time_s=40.0,
                                                               max_excursion_m=0.0)
     caplog.set_level("INFO", logger="qpbench")
-    on_lap = plain.case(case, 30)
+    on_lap = plain.case(case, 30)  # starts at 100
     for number in (1, 2, 3):
         on_lap(case, lap, number)
     lines = [r.getMessage() for r in caplog.records]
-    assert lines[0].endswith("lap 1 of 30: 40.00 s, 0.000 m outside")  # no estimate yet
-    assert lines[1].endswith("(about 14 min left)")  # 30 s a lap, 28 laps to go
-    assert lines[2].endswith("(about 11 min left)")  # 25 s a lap, 27 to go
+    assert lines[0].endswith("(about 14 min left)")  # from the first lap: 30 s, 29 to go
+    assert lines[1].endswith("(about 12 min left)")  # 25 s a lap, 28 laps to go
+    assert lines[2].endswith("(about 45 min left)")  # 100 s a lap, 27 to go
+    plain.finished(case)  # the worker is free: the next case handed over starts
     last = plain.case(case, 1)
     last(case, lap, 1)
     assert caplog.records[-1].getMessage().endswith("lap 1 of 1: 40.00 s, 0.000 m outside")

@@ -152,7 +152,8 @@ def _run_cases(args: argparse.Namespace, p: Plan, writer: ResultsWriter) -> None
                          budget_ms=args.budget_ms, solve_limit_s=args.solve_timeout,
                          on_failure=args.on_failure, safe_set_from=args.safe_set_from,
                          input_bounds=input_range(args.model, p.plant))
-    progress = RunProgress(args.quiet)
+    slots = args.jobs if args.jobs > 1 and not args.in_process else 1
+    progress = RunProgress(args.quiet, slots=slots)
     todo = _todo(args, p.cases, writer.finished, options, p.replays)
     _fly(args, world, todo, progress, _CaseDone(args, writer, progress, p.replays))
 
@@ -197,6 +198,7 @@ class _CaseDone:
             laps = None if record is not None else REPLAY_LAPS  # as _todo asked
             run.recorder.save(self.args.out / plan.trace_name, _case_meta(run.entry, laps))
         self.writer.add(run.entry, run.rows, run.traces)
+        self.progress.finished(case)
         self.progress.say(_case_line(run.entry))
         if run.recorder is not None and record is not None:
             self.progress.say(f"recorded {len(run.recorder.updates)} QPs in {record}")
