@@ -168,7 +168,7 @@ def _picks(eligible: list[Case], accuracy: dict[str, float]) -> list[str]:
     f = min(eligible, key=lambda c: call_ms(c, "median"))
     a = min(eligible, key=acc)
     lines = [f"- **Fastest eligible: {f['id']}**, median call {call_ms(f, 'median'):.2f} ms "
-             f"(last lap {last_lap(f):.2f} s).",
+             f"{realtime.load_words(f)} (last lap {last_lap(f):.2f} s).",
              f"- **Most accurate eligible: {a['id']}**, median residual {_fmt(acc(a), '.1e')}."]
     worst = max(excursion(c) for c in eligible)
     if worst > EXCURSION_NOTED_M:
@@ -198,12 +198,19 @@ def _speed_words(case: Case, anchor: Case, margin: float | None) -> str:
         return "has no call time to compare"
     ratio = theirs / mine
     size = max(ratio, 1 / ratio) - 1
-    figures = f"(median {mine:.2f} ms against {theirs:.2f} ms)"
+    figures = (f"(median {mine:.2f} ms against {theirs:.2f} ms"
+               f"{_loads_apart(case, anchor)})")
     if margin is not None and size <= margin:
         return f"ties on call time within the {margin:.0%} margin {figures}"
     if ratio >= 1:
         return f"is {ratio:.1f}x faster per call {figures}"
     return f"is {1 / ratio:.1f}x slower per call {figures}"
+
+
+def _loads_apart(case: Case, anchor: Case) -> str:
+    """The two cases' loads where they were not measured under the same one."""
+    mine, theirs = realtime.load_words(case), realtime.load_words(anchor)
+    return "" if mine == theirs else f"; {mine} and {theirs.removeprefix('at ')}"
 
 
 def _trade_off(case: Case, anchor: Case, margin: float | None,

@@ -72,7 +72,7 @@ def write_report(out: Path) -> Path:
     lines += growth_section(cases, meta)
     lines += structure_gain_section(cases) + recommend(cases, accuracy, meta, calls, replays)
     lines += _figure_section(drawn, out) + sweep_section(meta, cases, fig_dir, out)
-    lines += realtime_section(cases, calls) + openloop_section(replays)
+    lines += realtime_section(cases, calls, _cores(meta)) + openloop_section(replays)
     lines += failure_section(cases) + accuracy_section(cases, replays)
     lines += harness_section(cases, tables) + limitations(cases, replays, meta) + _reading()
     path = out / "report.md"
@@ -181,6 +181,12 @@ def _evidence_figures(cases: list[dict[str, Any]], shown: list[Flown],
         drawn["accuracy_time"] = evidence_figures.accuracy_vs_time(
             replays, colours, fig_dir / "accuracy_time.png")
     return drawn
+
+
+def _cores(meta: dict[str, Any]) -> int | None:
+    """The machine's core count, where the file gives one."""
+    cores = (meta.get("machine") or {}).get("cores")
+    return cores if isinstance(cores, int) and not isinstance(cores, bool) and cores > 0 else None
 
 
 def _header(meta: dict[str, Any]) -> list[str]:

@@ -47,7 +47,7 @@ def _accuracy(case: Case, accuracy: dict[str, float]) -> float:
 def _budget_words(case: Case) -> str:
     budget = realtime.budget_ms(case)
     if realtime.meets(case):
-        return f"it met the {budget:g} ms budget on every step"
+        return f"it met the {budget:g} ms budget on every step ({realtime.load_words(case)})"
     return f"it missed the {budget:g} ms budget: {realtime.verdict(case)}"
 
 
