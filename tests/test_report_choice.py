@@ -12,6 +12,7 @@ import pytest
 from qpbench.cli.main import main
 from qpbench.report import figures, lap_figures
 from qpbench.report.choice import tie_margin
+from qpbench.report.palette import solver_colour
 from qpbench.report.realtime import BUDGETS_MS, shares
 from qpbench.run.cases import plan_cases
 from qpbench.run.replays import replay_cases, replay_files
@@ -283,6 +284,23 @@ def test_figures_show_every_solver_in_its_colour(run_dir, drawn):
     speed = {line.get_label(): line.get_color() for ax in drawn["speed.png"].axes
              for line in ax.get_lines()}
     assert speed["lmpc lap 1 osqp safe"] == colours["osqp"]
+
+
+def test_the_excursion_figure_draws_each_lmpc_lap_outside_the_tube(run_dir, drawn):
+    def outside(doc):  # the stored run never left the tube: make one lap of one case leave it
+        case(doc, "lmpc/osqp/hot/default/safe")["laps"][0]["max_track_violation_m"] = 0.75
+    edit(run_dir, "results.json", outside)
+    text = report(run_dir)
+    assert "figures/excursion.png" in text and "largest excursion outside the tube" in text
+    doc = results(run_dir)
+    lines = {line.get_label(): line for line in drawn["excursion.png"].axes[0].get_lines()}
+    lmpc = [c for c in doc["cases"] if c["controller"] == "lmpc"]
+    assert set(lines) == {c["id"] for c in lmpc}
+    for c in lmpc:
+        line = lines[c["id"]]
+        assert list(line.get_ydata()) == [lap["max_track_violation_m"] for lap in c["laps"]]
+        assert line.get_color() == solver_colour(c["solver"])
+    assert max(lines["lmpc/osqp/hot/default/safe"].get_ydata()) == 0.75
 
 
 def test_fig1_draws_the_tube_its_margin_and_equal_axes(run_dir, drawn):

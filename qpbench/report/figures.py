@@ -87,6 +87,27 @@ def learning_curves(curves: dict[str, list[float]], first: float | None, path: P
     return _save(fig, path)
 
 
+def excursions(curves: dict[str, list[float]], path: Path) -> Path:
+    """LMPC's largest excursion outside the tube per lap, one line per case.
+
+    Read beside Fig. 2: a lap time bought by leaving the tube shows here (0: inside it).
+    """
+    fig = blank_figure(7.5, 3.6)
+    ax = fig.subplots()
+    styles = line_styles(curves)
+    for label, metres in curves.items():
+        colour, dash = styles[label]
+        ax.plot(np.arange(1, len(metres) + 1), metres, marker="o", ms=3, lw=1.2, label=label,
+                color=colour, ls=dash)
+    ax.set_xlabel("LMPC lap")
+    ax.set_ylabel("largest excursion outside the tube (m)")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title("LMPC excursions outside the tube, per lap")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def unwrapped(s: np.ndarray, length: float) -> np.ndarray:
     """Path length along a lap without the jump at the finish line (it may start below 0)."""
     return np.unwrap(s, period=length)

@@ -146,6 +146,7 @@ def _figures(track: Track, cases: list[dict[str, Any]], shown: list[Flown],
     if curves:
         drawn["learning"] = figures.learning_curves(curves, lqr, fig_dir / "learning.png",
                                                     optimal_s)
+        drawn["excursion"] = figures.excursions(_excursions(cases), fig_dir / "excursion.png")
     if shown:
         bounds, length = (track.half_width, track.half_height), track.length
         drawn["deviation"] = lap_figures.deviations(shown, colours, bounds, length,
@@ -153,6 +154,15 @@ def _figures(track: Track, cases: list[dict[str, Any]], shown: list[Flown],
         drawn["speed"] = lap_figures.speeds(shown, colours, length, fig_dir / "speed.png")
     drawn.update(_evidence_figures(cases, shown, tables, replays, colours, track, fig_dir))
     return drawn
+
+
+def _excursions(cases: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """Per LMPC case, each lap's largest excursion outside the tube (m; NaN: not recorded)."""
+    def metres(lap: dict[str, Any]) -> float:
+        value = lap.get("max_track_violation_m")
+        return float(value) if isinstance(value, (int, float)) else float("nan")
+    return {c["id"]: [metres(lap) for lap in c["laps"]]
+            for c in cases if c["controller"] == "lmpc" and c["laps"]}
 
 
 def _evidence_figures(cases: list[dict[str, Any]], shown: list[Flown],
@@ -263,6 +273,8 @@ _CAPTIONS = {
              "LQR, each solver's MPC lap and last LMPC lap (equal axes).",
     "learning": "Fig. 2: LMPC lap times, each case learning from the LQR lap (dashed: the "
                 "time-optimal lap, when the run has one).",
+    "excursion": "LMPC's largest excursion outside the tube in each lap, per case: the "
+                 "price of Fig. 2's lap times where they leave the tube (0: inside it).",
     "growth": "LMPC's median backend call against the safe set's size L x K_SS (log-log), "
               "with each solver setting's fitted exponent.",
     "deviation": "Fig. 3: lateral and vertical deviation along the track, a panel per "
