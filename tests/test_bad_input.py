@@ -48,6 +48,9 @@ CASES = [
     (["--safe-set-points", "0"], "argument --safe-set-points: must be at least 1"),
     (["--budget-ms", "nan"], "argument --budget-ms: must be a positive finite number"),
     (["--max-excursion", "0"], "argument --max-excursion: must be a positive finite number"),
+    (["--max-lap-time", "0"], "argument --max-lap-time: must be a positive finite number"),
+    (["--max-lap-time", "7200"], "argument --max-lap-time: must be at most 3600 (an hour of "
+                                 "flight), got 7200"),
     (["--case-timeout", "-1"], "argument --case-timeout: must be a positive finite number"),
     (["--set", "osqp.bogus=1"], "unknown setting(s) bogus"),
     (["--set", "osqp.eps_abs=nan"], "must be finite"),

@@ -131,6 +131,22 @@ def test_list_shows_installed_backends(capsys):
         assert "pip install" in lines[name] or "not on PyPI" in lines[name]
 
 
+# Not slow: LQR laps (no QP) on the short loop track.
+def test_a_lap_longer_than_the_lap_limit_fails_and_the_limits_are_recorded(tmp_path, capsys):
+    base = ["--controllers", "lqr", "--track", "loop", "--no-replay", "-q", "--in-process"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 0
+    doc = json.loads((tmp_path / "a" / "results.json").read_text())
+    assert doc["meta"]["limits"] == {"max_excursion_m": 5.0, "max_lap_s": 300.0}
+    (lap,) = doc["cases"][0]["laps"]
+    assert lap["completed"] and lap["lap_time_s"] > 5.0
+    assert main([*base, "--max-lap-time", "5", "--out", str(tmp_path / "b")]) == 0
+    doc = json.loads((tmp_path / "b" / "results.json").read_text())
+    assert doc["meta"]["limits"]["max_lap_s"] == 5.0
+    (case,) = doc["cases"]
+    assert case["status"] == "failed" and "no finish within 100 steps" in case["error"]
+    capsys.readouterr()
+
+
 def test_progress_bars_on_a_terminal_and_log_lines_elsewhere(capsys, caplog):
     from types import SimpleNamespace
 

@@ -175,3 +175,16 @@ def test_a_lap_that_leaves_the_tube_fails(model, waypoints):
 def test_lap_limits_are_validated(field, value):
     with pytest.raises(ValueError, match=f"LapLimits.{field}"):
         LapLimits(**{field: value})
+
+
+def test_a_lap_limit_in_seconds_is_whole_steps_rounded_up_within_an_hour():
+    from qpbench.world.sim import MAX_LAP_S, LapLimits, lap_steps
+
+    assert lap_steps(300.0) == 6000 and lap_steps(5.0) == 100 and lap_steps(0.01) == 1
+    assert lap_steps(0.07) == 2
+    assert LapLimits(max_steps=lap_steps(MAX_LAP_S)).max_steps == 72_000
+    for bad in (0.0, -1.0, float("nan"), MAX_LAP_S + 1):
+        with pytest.raises(ValueError, match="lap limit"):
+            lap_steps(bad)
+    with pytest.raises(ValueError, match="LapLimits.max_steps must be at most 72000"):
+        LapLimits(max_steps=72_001)

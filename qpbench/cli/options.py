@@ -96,6 +96,18 @@ def int_up_to(most: int, why: str) -> Callable[[str], int]:
     return parse
 
 
+def float_up_to(most: float, why: str) -> Callable[[str], float]:
+    """An argparse type: a positive finite number up to ``most``; ``why`` explains the limit."""
+
+    def parse(text: str) -> float:
+        value = positive_float(text)
+        if value > most:
+            raise argparse.ArgumentTypeError(f"must be at most {most:g} ({why}), got {text}")
+        return value
+
+    return parse
+
+
 def setting_value(text: str) -> Any:
     """A solver setting's value: a boolean, a whole number, a finite number, or text."""
     lowered = text.lower()

@@ -26,7 +26,8 @@ from qpbench.report.history import METRICS
 from qpbench.report.timing_check import DEFAULT_LIMIT as TIMING_LIMIT
 from qpbench.run.cases import DEFAULTS, ON_FAILURE
 from qpbench.solvers import MODES, PROFILES
-from qpbench.world.sim import LapLimits
+from qpbench.world.drone import DT
+from qpbench.world.sim import MAX_LAP_S, LapLimits
 
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "history", "track",
                "sweep", "tradeoff", "merge", "optimal")
@@ -208,6 +209,11 @@ def _add_run_limits(run: argparse.ArgumentParser) -> None:
     run.add_argument("--max-excursion", type=opt.positive_float, default=excursion,
                      metavar="M", help="a lap fails when the drone is M metres outside the "
                                        f"tube (default {excursion})")
+    lap_s = LapLimits().max_steps * DT
+    run.add_argument("--max-lap-time", type=opt.float_up_to(MAX_LAP_S, "an hour of flight"),
+                     default=lap_s, metavar="S",
+                     help="a lap fails when it has not finished after S seconds of flight, "
+                          f"for a track longer than the paper's (default {lap_s:g})")
     run.add_argument("--budget-ms", type=opt.positive_float, default=None, metavar="MS",
                      help="a real-time budget per solve; results count the solves over it "
                           "(the 50 ms sampling period is always counted)")

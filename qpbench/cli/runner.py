@@ -44,7 +44,7 @@ from qpbench.solvers import MODES, PROFILES, backend_class
 from qpbench.world.drone import DroneModel
 from qpbench.world.plant import NonlinearPlant
 from qpbench.world.plant_file import load_plant
-from qpbench.world.sim import LapLimits
+from qpbench.world.sim import LapLimits, lap_steps
 from qpbench.world.track import Track
 from qpbench.world.track_file import bundled_tracks, load_track
 
@@ -145,10 +145,11 @@ def _check_record(args: argparse.Namespace) -> None:
 
 def _run_cases(args: argparse.Namespace, p: Plan, writer: ResultsWriter) -> None:
     """Fly every case not finished yet, each saved as it ends."""
+    limits = LapLimits(max_excursion_m=args.max_excursion,
+                       max_steps=lap_steps(args.max_lap_time))
     world = World(p.track, args.horizon, args.safe_set_points, p.plant, args.mpc_lead,
-                  args.model)
-    options = RunOptions(laps=args.laps, settings=p.settings,
-                         limits=LapLimits(max_excursion_m=args.max_excursion),
+                  args.model, lap_limits=limits)
+    options = RunOptions(laps=args.laps, settings=p.settings, limits=limits,
                          budget_ms=args.budget_ms, solve_limit_s=args.solve_timeout,
                          on_failure=args.on_failure, safe_set_from=args.safe_set_from,
                          input_bounds=input_range(args.model, p.plant))
@@ -270,6 +271,7 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
             "world": {"horizon": args.horizon, "safe_set_points": args.safe_set_points,
                       "mpc_lead_m": args.mpc_lead, "model": args.model},
             "solve_timeout_s": None if args.in_process else args.solve_timeout,
+            "limits": {"max_excursion_m": args.max_excursion, "max_lap_s": args.max_lap_time},
             "plant": {"name": args.plant,
                       "params": None if p.plant is None else asdict(p.plant.params)}}
     writer = ResultsWriter(args.out, meta, SOLVES_COLUMNS)

@@ -48,7 +48,7 @@ from qpbench.world.drone import (
     DroneModel,
 )
 from qpbench.world.plant import NonlinearPlant
-from qpbench.world.sim import LapResult, Plant, fly_lap
+from qpbench.world.sim import LapLimits, LapResult, Plant, fly_lap
 from qpbench.world.track import Track
 from qpbench.world.waypoints import Waypoints
 
@@ -165,8 +165,12 @@ class World:
     def __init__(
         self, track: Track, horizon: int = HORIZON, safe_set_points: int = SAFE_SET_POINTS,
         plant: Plant | None = None, mpc_lead: float = MPC_LEAD_M, model: str = "affine",
+        lap_limits: LapLimits | None = None,
     ) -> None:
         """The world of ``track``; its laps are flown on ``plant``, the model when None.
+
+        ``lap_limits`` end the LQR lap that every case shares as they end the cases' own
+        laps (the run's ``RunOptions.limits``); the defaults when None.
 
         MPC's target sits ``mpc_lead`` metres ahead of the drone along the centreline.
         MPC and LMPC predict with ``model``: ``affine``, the paper's, or ``ltv``, the
@@ -180,6 +184,7 @@ class World:
         if not (math.isfinite(mpc_lead) and mpc_lead > 0):
             raise ConfigError(f"MPC's lead must be a positive number of metres, got {mpc_lead}")
         self.mpc_lead = mpc_lead
+        self.lap_limits = LapLimits() if lap_limits is None else lap_limits
         self.track = track
         self.model = DroneModel.paper()
         self.waypoints = Waypoints(track)
@@ -214,7 +219,7 @@ class World:
     def lqr_lap(self) -> LapResult:
         """The LQR lap, flown on past the finish for a full safe set."""
         return fly_lap(self.model, self.waypoints, self.lqr_controller(),
-                       extra_steps=self.K + self.N, plant=self.plant)
+                       extra_steps=self.K + self.N, limits=self.lap_limits, plant=self.plant)
 
     def horizon(self, slack: TrackSlack) -> Horizon:
         """The shared horizon with these track rows; its stages vary in the ``ltv`` model."""

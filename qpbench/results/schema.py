@@ -205,12 +205,14 @@ CASE = Obj(
 MACHINE = Obj({"cpu": _TEXT, "cores": Num(whole=True, null=True), "system": _TEXT,
                "release": _TEXT}, {"arch": _TEXT})
 SWEEP = Obj({"points": _COUNT, "file": _TEXT, "ran_on": _TEXT, "parallel_load": Bool()})
+LIMITS = Obj({}, {"max_excursion_m": Num(minimum=0), "max_lap_s": Num(minimum=0)})
+"""A run's lap limits (``--max-excursion``, ``--max-lap-time``; absent from older files)."""
 META = Obj(
     {"qpbench_version": _TEXT, "python": _TEXT, "numpy": _TEXT, "machine": MACHINE,
      "command": ListOf(_TEXT, min_len=1), "start_time": _TEXT},
     {"qpbench_commit": _TEXT_OR_NULL, "solver_versions": MapOf(_TEXT), "threads": Anything(),
      "parallel_load": Bool(), "jobs": Num(whole=True), "track": MapOf(Anything()),
-     "sweep": SWEEP},
+     "sweep": SWEEP, "limits": LIMITS},
 )
 RESULTS = Obj({"meta": META, "cases": ListOf(CASE)})
 """What every reader of ``results.json`` (report, compare, resume) needs of it."""

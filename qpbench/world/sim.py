@@ -21,7 +21,9 @@ from qpbench.world.drone import DT, N_INPUTS, N_STATES, POSITION, DroneModel
 from qpbench.world.waypoints import Waypoints
 
 MAX_LAP_STEPS = 6000
-"""Steps (300 s) after which a lap that has not finished is ended as failed."""
+"""Steps (300 s) after which a lap that has not finished is ended as failed, by default."""
+MAX_LAP_S = 3600.0
+"""The longest lap limit (an hour of flight): a lap's arrays are sized by it."""
 
 
 @dataclass(frozen=True)
@@ -43,10 +45,21 @@ class LapLimits:
         for name in ("max_steps", "stall_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"LapLimits.{name} must be at least 1, got {getattr(self, name)}")
+        if self.max_steps > round(MAX_LAP_S / DT):
+            raise ValueError(f"LapLimits.max_steps must be at most {round(MAX_LAP_S / DT)} "
+                             f"({MAX_LAP_S:g} s of flight), got {self.max_steps}")
         for name in ("max_excursion_m", "stall_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"LapLimits.{name} must be finite and >= 0, got {value}")
+
+
+def lap_steps(seconds: float) -> int:
+    """The steps of ``seconds`` of flight, rounded up: a lap limit given in seconds."""
+    if not (np.isfinite(seconds) and 0 < seconds <= MAX_LAP_S):
+        raise ValueError(f"a lap limit must be above 0 and at most {MAX_LAP_S:g} s, got "
+                         f"{seconds}")
+    return max(1, int(np.ceil(seconds / DT - 1e-9)))
 
 
 class Controller(Protocol):
