@@ -23,11 +23,12 @@ SOLVER_COLOURS: dict[str, str] = {
     "osqp": "tab:blue",
     "piqp": "tab:orange",
     "proxsuite": "tab:purple",
+    "qpalm": "tab:red",
     "qpoases": "tab:cyan",
 }
 """Every native backend's colour (tests/test_palette.py checks each registered one has its
 own). ``qpsolvers:NAME`` takes its native twin's, so the two routes to one solver match."""
-SPARE_COLOURS = ("tab:red", "tab:gray", "#17becf", "#1a55a3", "#8c6d31", "#7b4173",
+SPARE_COLOURS = ("tab:gray", "#17becf", "#1a55a3", "#8c6d31", "#7b4173",
                  "#637939", "#e7969c", "#393b79", "#ad494a")
 """Colours for the solvers without one of their own, picked by a stable hash of the name."""
 DASHES = ("-", "--", ":", "-.")

@@ -50,13 +50,16 @@ _KNOWN = {
         BackendInfo("piqp", "qpbench.solvers.piqp_", "PIQPBackend", "pip install piqp"),
         BackendInfo("proxsuite", "qpbench.solvers.proxsuite_", "ProxsuiteBackend",
                     "pip install proxsuite"),
+        BackendInfo("qpalm", "qpbench.solvers.qpalm_", "QPALMBackend",
+                    "pip install qpalm (or, in a qpbench checkout, pip install '.[all]')"),
         BackendInfo("qpoases", "qpbench.solvers.casadi_qpoases", "QpoasesBackend",
                     "pip install casadi (or, in a qpbench checkout, pip install '.[casadi]')"),
     )
 }
 
 
-NATIVE_SOLVER = {"clarabel": "clarabel", "osqp": "osqp", "piqp": "piqp", "proxsuite": "proxqp"}
+NATIVE_SOLVER = {"clarabel": "clarabel", "osqp": "osqp", "piqp": "piqp", "proxsuite": "proxqp",
+                 "qpalm": "qpalm"}
 """Each native backend's solver name in qpsolvers, where ``qpsolvers:NAME`` is its twin
 (the same settings). DAQP's native backend takes the condensed form only and its generic
 path the sparse one, so they are not twins: ``qpsolvers:daqp`` keeps qpsolvers' own
