@@ -271,8 +271,9 @@ def _guarded(cases: list[dict[str, Any]]) -> list[str]:
 _CAPTIONS = {
     "track": "Fig. 1: the track, its tube (and the safe form's margin) and every lap flown: "
              "LQR, each solver's MPC lap and last LMPC lap (equal axes).",
-    "learning": "Fig. 2: LMPC lap times, each case learning from the LQR lap (dashed: the "
-                "time-optimal lap, when the run has one).",
+    "learning": "Fig. 2: LMPC lap times, each case learning from the LQR lap, a colour per "
+                "solver (its second case dashed; black dashed: the time-optimal lap, when the "
+                "run has one).",
     "excursion": "LMPC's largest excursion outside the tube in each lap, per case: the "
                  "price of Fig. 2's lap times where they leave the tube (0: inside it).",
     "growth": "LMPC's median backend call against the safe set's size L x K_SS (log-log), "
