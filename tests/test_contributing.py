@@ -133,3 +133,15 @@ def test_the_readme_stays_short_and_its_test_command_is_what_ci_runs():
     assert "pip install '.[all]' && python -m pytest -q\n" in readme
     assert "\npython -m pytest -q\n" in (ROOT / ".ci" / "run").read_text()
     assert "qpbench --solvers piqp,osqp --constraints paper --jobs 2" in readme
+
+
+COMMIT = re.compile(r"\b(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}\b")
+DATED = {"measurements.md", "paper.md", "results-format.md"}
+"""The pages that may name commits: the dated measurements, the reproduction's results and
+the history of the results format's fields."""
+
+
+@pytest.mark.parametrize("page", sorted(p.name for p in (ROOT / "docs").glob("*.md")
+                                         if p.name not in DATED))
+def test_reference_pages_leave_dated_figures_to_the_measurements_page(page):
+    assert not COMMIT.findall((ROOT / "docs" / page).read_text())
