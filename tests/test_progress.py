@@ -61,6 +61,16 @@ def test_the_time_left_comes_from_the_first_lap_on_and_counts_down():
     assert status_line(ID, 30, 30, 1900.0, None, "", 80).endswith("30/30 laps 0:31:40 done")
 
 
+def test_a_case_flown_again_from_its_first_lap_is_timed_afresh():
+    clock = CaseClock(laps=30, start=0.0)
+    clock.lap(1, 60.0, "")
+    clock.lap(2, 120.0, "")
+    clock.lap(1, 500.0, "")  # a hang: flown again guarded, its laps counted from 1
+    assert clock.left(500.0) is None  # no lap timed since
+    clock.lap(2, 580.0, "")
+    assert clock.left(580.0) == pytest.approx(28 * 80.0)
+
+
 def test_a_case_waiting_for_a_worker_starts_when_an_earlier_one_ends():
     now = [0.0]
     progress = RunProgress(quiet=False, terminal=False, clock=lambda: now[0], slots=2)

@@ -51,7 +51,9 @@ class CaseClock:
 
     def lap(self, number: int, now: float, text: str) -> None:
         """Lap ``number`` ended at ``now``."""
-        if self.start is None:  # no word of its start: time it from this lap on
+        if self.start is None or number <= self.done:
+            # no word of its start, or its laps counted again (a case flown again guarded
+            # after a hang): time it from this lap on
             self.start, self.start_lap = now, number
         self.done, self.last_at, self.last = number, now, text
 
