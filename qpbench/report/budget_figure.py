@@ -14,6 +14,7 @@ from typing import Any
 
 from qpbench.report.budget_answers import REPLAY, Entry, timing_of
 from qpbench.report.figures import blank_figure, save_figure
+from qpbench.report.palette import DASHES, solver_colour
 from qpbench.report.tradeoff_figures import finish_axes, front_of
 from qpbench.results.budget_rule import closed_loop_ms, group_of, ranked
 from qpbench.results.laps import flown_last_lap
@@ -28,15 +29,18 @@ def lap_vs_p99(cases: list[Entry], laps: int, budget_ms: float, source: str,
     for entry in cases:
         if entry.get("solver"):
             groups.setdefault(group_of(entry), []).append(entry)
-    for number, (key, entries) in enumerate(groups.items()):
-        color = f"C{number % 10}"
+    lines_of: dict[str, int] = {}
+    for key, entries in groups.items():
+        color = solver_colour(key[0])  # the solver's colour; its forms differ by dash
+        dash = DASHES[lines_of.get(key[0], 0) % len(DASHES)]
+        lines_of[key[0]] = lines_of.get(key[0], 0) + 1
         counted = ranked(entries, laps)
         closed = [(closed_loop_ms(e, "p99"), flown_last_lap(e, laps)) for e in counted]
         closed_pts = [(x, y) for x, y in closed if x is not None and y is not None]
         front = front_of(closed_pts)
         if front:
             ax.plot([x for x, _ in front], [y for _, y in front], drawstyle="steps-post",
-                    color=color, lw=1.3, label="/".join(key))
+                    color=color, ls=dash, lw=1.3, label="/".join(key))
             ax.scatter([x for x, _ in closed_pts], [y for _, y in closed_pts], s=16,
                        color=color, alpha=0.6)
         judged = [(t.p99_ms, flown_last_lap(e, laps)) for e in counted

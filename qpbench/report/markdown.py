@@ -72,7 +72,7 @@ def write_report(out: Path) -> Path:
     lines += growth_section(cases, meta)
     lines += structure_gain_section(cases) + recommend(cases, accuracy, meta, calls, replays)
     lines += _figure_section(drawn, out) + sweep_section(meta, cases, fig_dir, out)
-    lines += realtime_section(cases, calls) + openloop_section(replays)
+    lines += realtime_section(cases, calls, _cores(meta)) + openloop_section(replays)
     lines += failure_section(cases) + accuracy_section(cases, replays)
     lines += harness_section(cases, tables) + limitations(cases, replays, meta) + _reading()
     path = out / "report.md"
@@ -146,6 +146,7 @@ def _figures(track: Track, cases: list[dict[str, Any]], shown: list[Flown],
     if curves:
         drawn["learning"] = figures.learning_curves(curves, lqr, fig_dir / "learning.png",
                                                     optimal_s)
+        drawn["excursion"] = figures.excursions(_excursions(cases), fig_dir / "excursion.png")
     if shown:
         bounds, length = (track.half_width, track.half_height), track.length
         drawn["deviation"] = lap_figures.deviations(shown, colours, bounds, length,
@@ -153,6 +154,15 @@ def _figures(track: Track, cases: list[dict[str, Any]], shown: list[Flown],
         drawn["speed"] = lap_figures.speeds(shown, colours, length, fig_dir / "speed.png")
     drawn.update(_evidence_figures(cases, shown, tables, replays, colours, track, fig_dir))
     return drawn
+
+
+def _excursions(cases: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """Per LMPC case, each lap's largest excursion outside the tube (m; NaN: not recorded)."""
+    def metres(lap: dict[str, Any]) -> float:
+        value = lap.get("max_track_violation_m")
+        return float(value) if isinstance(value, (int, float)) else float("nan")
+    return {c["id"]: [metres(lap) for lap in c["laps"]]
+            for c in cases if c["controller"] == "lmpc" and c["laps"]}
 
 
 def _evidence_figures(cases: list[dict[str, Any]], shown: list[Flown],
@@ -181,6 +191,12 @@ def _evidence_figures(cases: list[dict[str, Any]], shown: list[Flown],
         drawn["accuracy_time"] = evidence_figures.accuracy_vs_time(
             replays, colours, fig_dir / "accuracy_time.png")
     return drawn
+
+
+def _cores(meta: dict[str, Any]) -> int | None:
+    """The machine's core count, where the file gives one."""
+    cores = (meta.get("machine") or {}).get("cores")
+    return cores if isinstance(cores, int) and not isinstance(cores, bool) and cores > 0 else None
 
 
 def _header(meta: dict[str, Any]) -> list[str]:
@@ -255,8 +271,11 @@ def _guarded(cases: list[dict[str, Any]]) -> list[str]:
 _CAPTIONS = {
     "track": "Fig. 1: the track, its tube (and the safe form's margin) and every lap flown: "
              "LQR, each solver's MPC lap and last LMPC lap (equal axes).",
-    "learning": "Fig. 2: LMPC lap times, each case learning from the LQR lap (dashed: the "
-                "time-optimal lap, when the run has one).",
+    "learning": "Fig. 2: LMPC lap times, each case learning from the LQR lap, a colour per "
+                "solver (its second case dashed; black dashed: the time-optimal lap, when the "
+                "run has one).",
+    "excursion": "LMPC's largest excursion outside the tube in each lap, per case: the "
+                 "price of Fig. 2's lap times where they leave the tube (0: inside it).",
     "growth": "LMPC's median backend call against the safe set's size L x K_SS (log-log), "
               "with each solver setting's fitted exponent.",
     "deviation": "Fig. 3: lateral and vertical deviation along the track, a panel per "
