@@ -131,6 +131,22 @@ def test_list_shows_installed_backends(capsys):
         assert "pip install" in lines[name] or "not on PyPI" in lines[name]
 
 
+# Not slow: LQR laps (no QP) on the short loop track.
+def test_a_lap_longer_than_the_lap_limit_fails_and_the_limits_are_recorded(tmp_path, capsys):
+    base = ["--controllers", "lqr", "--track", "loop", "--no-replay", "-q", "--in-process"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 0
+    doc = json.loads((tmp_path / "a" / "results.json").read_text())
+    assert doc["meta"]["limits"] == {"max_excursion_m": 5.0, "max_lap_s": 300.0}
+    (lap,) = doc["cases"][0]["laps"]
+    assert lap["completed"] and lap["lap_time_s"] > 5.0
+    assert main([*base, "--max-lap-time", "5", "--out", str(tmp_path / "b")]) == 0
+    doc = json.loads((tmp_path / "b" / "results.json").read_text())
+    assert doc["meta"]["limits"]["max_lap_s"] == 5.0
+    (case,) = doc["cases"]
+    assert case["status"] == "failed" and "no finish within 100 steps" in case["error"]
+    capsys.readouterr()
+
+
 def test_progress_bars_on_a_terminal_and_log_lines_elsewhere(capsys, caplog):
     from types import SimpleNamespace
 
@@ -156,18 +172,19 @@ def test_lap_lines_estimate_the_time_left_from_the_laps_flown(caplog):
 
     from qpbench.cli.progress import RunProgress
 
-    ticks = iter([100.0, 130.0, 150.0, 400.0, 410.0])
+    ticks = iter([100.0, 130.0, 150.0, 400.0, 405.0, 410.0, 420.0, 430.0])
     plain = RunProgress(quiet=False, terminal=False, clock=lambda: next(ticks))
     case, lap = SimpleNamespace(id="lmpc/x"), SimpleNamespace(lap_time_s=40.0,
                                                               max_excursion_m=0.0)
     caplog.set_level("INFO", logger="qpbench")
-    on_lap = plain.case(case, 30)
+    on_lap = plain.case(case, 30)  # starts at 100
     for number in (1, 2, 3):
         on_lap(case, lap, number)
     lines = [r.getMessage() for r in caplog.records]
-    assert lines[0].endswith("lap 1 of 30: 40.00 s, 0.000 m outside")  # no estimate yet
-    assert lines[1].endswith("(about 14 min left)")  # 30 s a lap, 28 laps to go
-    assert lines[2].endswith("(about 11 min left)")  # 25 s a lap, 27 to go
+    assert lines[0].endswith("(about 14 min left)")  # from the first lap: 30 s, 29 to go
+    assert lines[1].endswith("(about 12 min left)")  # 25 s a lap, 28 laps to go
+    assert lines[2].endswith("(about 45 min left)")  # 100 s a lap, 27 to go
+    plain.finished(case)  # the worker is free: the next case handed over starts
     last = plain.case(case, 1)
     last(case, lap, 1)
     assert caplog.records[-1].getMessage().endswith("lap 1 of 1: 40.00 s, 0.000 m outside")

@@ -45,7 +45,7 @@ from qpbench.report import figures
 from qpbench.report.inputs import ENTRY_OK, REPLAY
 from qpbench.report.tradeoff import TRADEOFF
 from qpbench.results.schema import RESULTS, Obj
-from qpbench.run import sweep, sweep_file, tradeoff_run
+from qpbench.run import grid_run, sweep, sweep_file
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -104,7 +104,7 @@ def no_flying(monkeypatch):
 @pytest.fixture
 def resume_stops(monkeypatch):
     """``run --resume`` reads the run's files, then stops where it would fly the rest."""
-    monkeypatch.setattr(runner, "World", lambda *args: None)
+    monkeypatch.setattr(runner, "World", lambda *args, **kwargs: None)
     monkeypatch.setattr(runner, "_fly", planned)
     monkeypatch.setattr(sweep, "execute", planned)  # a stored command may name a sweep
     monkeypatch.setattr(cli_optimal, "optimal_lap", planned)  # optimal --from reads, then
@@ -285,7 +285,7 @@ TRADEOFF_KEYS = RESULTS_KEYS | spec_keys(TRADEOFF) | {
 def test_tradeoff_files(capsys, monkeypatch, tradeoff_parts, data):
     """A tradeoff's files damaged: its report, its resume and a merge with a sound part."""
     pytest.importorskip("piqp")
-    monkeypatch.setattr(tradeoff_run, "execute", planned)
+    monkeypatch.setattr(grid_run, "execute", planned)
     name = data.draw(st.sampled_from(["results.json", "solves.csv", "laps.npz"]))
     raw = tradeoff_parts["b"][name]
     if name == "results.json":
@@ -304,5 +304,4 @@ def test_tradeoff_files(capsys, monkeypatch, tradeoff_parts, data):
         run(capsys, ["merge", a, b, "--out", str(Path(tmp) / "m")])
         run(capsys, ["merge", a, b, "--out", str(Path(tmp) / "m2"), "--across-machines"])
         run(capsys, ["report", b])
-        run(capsys, ["tradeoff", "--resume", b])
         run(capsys, ["tradeoff", "--resume", b])

@@ -158,3 +158,153 @@ def test_the_ltv_models_varying_stages(loop_world):
     for mode in ("hot", "cold"):
         ours = _solve_steps(loop_world, "stagewise", "hpipm", mode=mode)
         np.testing.assert_allclose(ours, reference, rtol=1e-8)
+
+
+def test_every_hpipm_status_is_mapped():
+    """HPIPM's enum hpipm_status, each code to qpbench's status, none left to 'error'."""
+    from qpbench.solvers import hpipm_ as native
+    from qpbench.solvers import hpipm_c
+
+    assert [native._STATUS[code] for code in range(len(hpipm_c.STATUS_NAMES))] == [
+        Status.SOLVED, Status.MAX_ITER, Status.NUMERICAL, Status.NUMERICAL,
+        Status.PRIMAL_INFEASIBLE]
+
+
+def test_hpipms_own_status_iterations_and_residuals_are_kept(world):
+    """A capped solve says max_iter after exactly its cap; a solved one's own residuals are
+    HPIPM's, within its tolerances, and the solve record keeps them beside the harness's."""
+    from qpbench.measure.record import SolveRecord
+
+    f, qps = steps_of(world, "lmpc", "paper")
+    capped = next(solved(f, qps[:1], mode="cold", settings={"iter_max": 3}))[0]
+    assert capped.status is Status.MAX_ITER and capped.iterations == 3
+    assert capped.message == "maximum number of iterations reached"
+    result, _, _ = next(solved(f, qps[:1], mode="cold", profile="mid"))
+    assert result.status is Status.SOLVED
+    own = result.solver_residuals
+    assert own is not None and all(0 <= r <= 1e-6 for r in own)
+    record = SolveRecord.of(0, result, None, "", 0, 1, 1)
+    assert (record.solver_res_stat, record.solver_res_eq, record.solver_res_ineq,
+            record.solver_res_comp) == own
+    assert capped.solver_residuals is not None and max(capped.solver_residuals) > 1e-6
+
+
+def test_results_record_hpipms_build():
+    """meta.solver_builds: HPIPM's origin, BLASFEO's version and target from the wheel's own
+    header, and the instruction sets the library says it needs; the report says what a
+    generic build means for HPIPM's figures."""
+    from qpbench.report.evidence import build_notes
+    from qpbench.results.files import metadata
+    from qpbench.results.schema import META, check
+    from qpbench.solvers import builds, hpipm_c
+
+    build = builds(["hpipm", "piqp"])
+    assert list(build) == ["hpipm"]  # the others' builds say nothing their version does not
+    info = build["hpipm"]
+    assert set(info) == {"hpipm", "blasfeo", "blasfeo_target", "blasfeo_needs"}
+    header = (hpipm_c.DIRECTORY + "/include/blasfeo_target.h")
+    assert f"#define TARGET_{info['blasfeo_target']}" in open(header).read()
+    assert (hpipm_c.Path(hpipm_c.DIRECTORY) / f"libblasfeo.so.{info['blasfeo']}").exists()
+    meta = metadata(["qpbench"], {"hpipm": "x"}, build)
+    check(meta, META)
+    notes = build_notes(meta)
+    assert len(notes) == 1 and notes[0].startswith("hpipm ran on BLASFEO")
+    if info["blasfeo_target"] == "GENERIC":
+        assert "not of the AVX2 build" in notes[0]
+
+
+@pytest.mark.parametrize("constraints", ["paper", "safe"])
+@pytest.mark.parametrize("N2", [1, 5, 10, 15])
+def test_partial_condensing_gives_the_uncondensed_answers(world, constraints, N2):
+    """MPC (one optimum): the answer expanded from N2 blocks is the uncondensed one, primal
+    and multipliers; LMPC (the safe-set weights are not unique): the same optimum (1e-10
+    relative) and an answer the harness accepts; hot, cold and warm alike."""
+    for controller, mode in (("mpc", "cold"), ("lmpc", "hot"), ("lmpc", "warm")):
+        f, qps = steps_of(world, controller, constraints)
+        plain = [r for r, _, _ in solved(f, qps, mode="cold")]
+        condensed = solved(f, qps, mode=mode, settings={"cond_horizon": N2})
+        for (ours, _, why), theirs in zip(condensed, plain):
+            assert ours.status is Status.SOLVED and why == "", (ours.message, why)
+            obj, ref = f.qp.objective(ours.x), f.qp.objective(theirs.x)
+            assert abs(obj - ref) <= 1e-10 * max(1.0, abs(ref))
+            if controller == "mpc":
+                size = max(1.0, np.abs(theirs.x).max())
+                np.testing.assert_allclose(ours.x, theirs.x, atol=1e-8 * size)
+                scale = max(1.0, np.abs(theirs.y).max())
+                np.testing.assert_allclose(ours.y, theirs.y, atol=1e-7 * scale)
+
+
+def test_partial_condensing_runs_n2_blocks_of_hpipms_choosing(world):
+    from qpbench.solvers.hpipm_cond import PartCond
+
+    f, qps = steps_of(world, "mpc", "safe")
+    form = StagewiseForm(f.qp)
+    backend = make_backend("hpipm", form.qp, mode="hot", form="stagewise",
+                           settings={"cond_horizon": 5})
+    update = to_update(f.qp, *qps[0])
+    f.qp.apply(update)
+    assert backend.solve(form.update(update), None).status is Status.SOLVED
+    assert isinstance(backend._cond, PartCond)
+    assert len(backend._cond.blocks) == 5 and sum(backend._cond.blocks) == form.stages.N
+    assert max(backend._cond.blocks) - min(backend._cond.blocks) <= 1
+    too_many = make_backend("hpipm", form.qp, mode="hot", form="stagewise",
+                            settings={"cond_horizon": form.stages.N + 1})
+    with pytest.raises(Unsupported, match="cond_horizon 32 is more blocks than this QP's 31"):
+        too_many.solve(form.update(update), None)
+    with pytest.raises(ConfigError, match="cond_horizon takes a whole number"):
+        backend_class("hpipm").check_settings({"cond_horizon": 2.5})
+
+
+@pytest.mark.parametrize("controller", ["mpc", "lmpc"])
+@pytest.mark.parametrize("mode", ["cold", "warm", "hot"])
+def test_soft_constraints_pose_the_slack_variable_qp(world, controller, mode):
+    """The safe form's exact-penalty tube slacks as HPIPM's own soft constraints: a QP with
+    fewer inputs and rows per stage, whose answers, expanded (the slacks, the pair rows' and
+    the slack bounds' multipliers), are the slack-variable posing's: the same optimum, MPC's
+    primal and multipliers alike, and answers the harness accepts."""
+    f, qps = steps_of(world, controller, "safe")
+    plain = [r for r, _, _ in solved(f, qps, mode="cold")]
+    for (ours, _, why), theirs in zip(solved(f, qps, mode=mode, settings={"soft": 1}), plain):
+        assert ours.status is Status.SOLVED and why == "", (ours.message, why)
+        obj, ref = f.qp.objective(ours.x), f.qp.objective(theirs.x)
+        assert abs(obj - ref) <= 1e-9 * max(1.0, abs(ref))
+        if controller == "mpc":
+            np.testing.assert_allclose(ours.x, theirs.x, atol=1e-8 * max(1, abs(theirs.x).max()))
+            np.testing.assert_allclose(ours.y, theirs.y, atol=1e-7 * max(1, abs(theirs.y).max()))
+
+
+def test_soft_constraints_take_the_slacks_out_of_the_stages(world):
+    """Two tube pairs a stage: two inputs and two general rows fewer, two soft constraints
+    (idxs on the general rows, after the stage's box bounds); the paper form is refused."""
+    from qpbench.solvers.hpipm_soft import SoftView
+
+    f, qps = steps_of(world, "mpc", "safe")
+    form = StagewiseForm(f.qp)
+    view = SoftView(form.qp)
+    s, v = form.stages, view.stages
+    assert v.nu == tuple(nu - ns for nu, ns in zip(s.nu, view.ns))
+    assert v.ng == tuple(ng - ns for ng, ns in zip(s.ng, view.ns))
+    assert view.ns[1:-1] == [2] * (len(view.ns) - 2) and view.ns[0] == 0
+    backend = make_backend("hpipm", form.qp, mode="hot", form="stagewise", settings={"soft": 1})
+    update = to_update(f.qp, *qps[0])
+    f.qp.apply(update)
+    assert backend.solve(form.update(update), None).status is Status.SOLVED
+    k = 1
+    stage = backend._map.stage[k]
+    nb = stage.bx_rows.size + stage.bu_rows.size
+    assert backend._soft_rows()[k].tolist() == [nb, nb + 1]
+    paper, _ = steps_of(world, "mpc", "paper")
+    with pytest.raises(Unsupported, match="soft needs exact-penalty slacks"):
+        make_backend("hpipm", StagewiseForm(paper.qp).qp, form="stagewise",
+                     settings={"soft": 1}).solve(form.update(update), None)
+
+
+def test_soft_constraints_with_partial_condensing(world):
+    """HPIPM's partial condensing carries the soft constraints: the same optimum."""
+    f, qps = steps_of(world, "lmpc", "safe")
+    plain = [r for r, _, _ in solved(f, qps, mode="cold")]
+    settings = {"soft": 1, "cond_horizon": 8}
+    for (ours, _, why), theirs in zip(solved(f, qps, mode="hot", settings=settings), plain):
+        assert ours.status is Status.SOLVED and why == "", (ours.message, why)
+        obj, ref = f.qp.objective(ours.x), f.qp.objective(theirs.x)
+        assert abs(obj - ref) <= 1e-9 * max(1.0, abs(ref))

@@ -21,7 +21,7 @@ from support import one_error
 from qpbench.cli import optimal as cli_optimal
 from qpbench.cli.main import main
 from qpbench.results.files import load_results
-from qpbench.run import tradeoff_run
+from qpbench.run import grid_run, tradeoff_run
 from qpbench.run.sweep_file import GRID_LIMITS
 
 pytestmark = hand.pytestmark
@@ -37,7 +37,7 @@ def _never_flown(*args, **kwargs):
        value=st.sampled_from([0, -1, 10**9, 1.5, True, "30", None, 2**63]))
 def test_a_stored_grid_is_held_to_the_options_limits(tmp_path_factory, monkeypatch, capsys,
                                                      key, value):
-    monkeypatch.setattr(tradeoff_run, "execute", _never_flown)
+    monkeypatch.setattr(grid_run, "execute", _never_flown)
     monkeypatch.setattr(tradeoff_run, "plan_points", _never_flown)
     out = hand.part(tmp_path_factory.mktemp("t") / "map", hand.spec_of())
     path = out / "results.json"

@@ -18,6 +18,7 @@ from typing import Any, NoReturn, TypeAlias
 from qpbench import __version__
 from qpbench.cli import optimal
 from qpbench.cli import options as opt
+from qpbench.cli.budget import add_budget
 from qpbench.cli.texts import DESCRIPTION, EPILOG, RUN_DESCRIPTION, RUN_EPILOG
 from qpbench.cli.tradeoff import add_merge, add_tradeoff
 from qpbench.control.mpc import MPC_LEAD_M
@@ -27,10 +28,11 @@ from qpbench.report.timing_check import DEFAULT_LIMIT as TIMING_LIMIT
 from qpbench.run.cases import DEFAULTS, ON_FAILURE
 from qpbench.solvers import MODES, PROFILES
 from qpbench.untrusted import escaped
-from qpbench.world.sim import LapLimits
+from qpbench.world.drone import DT
+from qpbench.world.sim import MAX_LAP_S, LapLimits
 
 SUBCOMMANDS = ("run", "list", "replay", "export", "report", "compare", "history", "track",
-               "sweep", "tradeoff", "merge", "optimal")
+               "sweep", "tradeoff", "merge", "optimal", "budget")
 """The subcommands; any other first argument is an option of ``run``, the default."""
 MAX_HORIZON = 1000
 """The longest horizon: 50 s ahead (the paper's is 30 steps, 1.5 s); far longer ones
@@ -83,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
                 _add_compare, _add_history, _add_export, optimal.add_parser):
         add(sub)
     add_tradeoff(sub, _jobs())
+    add_budget(sub, _jobs())
     add_merge(sub)
     return parser
 
@@ -210,6 +213,11 @@ def _add_run_limits(run: argparse.ArgumentParser) -> None:
     run.add_argument("--max-excursion", type=opt.positive_float, default=excursion,
                      metavar="M", help="a lap fails when the drone is M metres outside the "
                                        f"tube (default {excursion})")
+    lap_s = LapLimits().max_steps * DT
+    run.add_argument("--max-lap-time", type=opt.float_up_to(MAX_LAP_S, "an hour of flight"),
+                     default=lap_s, metavar="S",
+                     help="a lap fails when it has not finished after S seconds of flight, "
+                          f"for a track longer than the paper's (default {lap_s:g})")
     run.add_argument("--budget-ms", type=opt.positive_float, default=None, metavar="MS",
                      help="a real-time budget per solve; results count the solves over it "
                           "(the 50 ms sampling period is always counted)")

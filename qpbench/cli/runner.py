@@ -40,12 +40,13 @@ from qpbench.run.flight import run_case
 from qpbench.run.isolation import run_isolated, run_parallel
 from qpbench.run.replays import REPLAY_LAPS, REPLAY_REPEATS, ReplayPlan, replay_cases, replay_files
 from qpbench.run.summary import SOLVES_COLUMNS
-from qpbench.solvers import MODES, PROFILES, backend_class
+from qpbench.solvers import MODES, PROFILES, builds
+from qpbench.solvers import versions as solver_versions
 from qpbench.untrusted import shown
 from qpbench.world.drone import DroneModel
 from qpbench.world.plant import NonlinearPlant
 from qpbench.world.plant_file import load_plant
-from qpbench.world.sim import LapLimits
+from qpbench.world.sim import LapLimits, lap_steps
 from qpbench.world.track import Track
 from qpbench.world.track_file import bundled_tracks, load_track
 
@@ -92,7 +93,7 @@ def plan(args: argparse.Namespace) -> Plan:
     if needs_solver:  # LQR has no tube
         check_tracks([track], forms)
     check_lead(args.mpc_lead, track, "--mpc-lead")
-    versions = {name: backend_class(name).version() for name in solvers} if needs_solver else {}
+    versions = solver_versions(solvers) if needs_solver else {}
     _model_defaults(args)
     laps = opt.whole_numbers(args.safe_set_laps, "safe-set-laps", MAX_SAFE_SET_LAPS)
     if max(laps) * args.safe_set_points > MAX_SAFE_SET_POINTS:
@@ -146,14 +147,16 @@ def _check_record(args: argparse.Namespace) -> None:
 
 def _run_cases(args: argparse.Namespace, p: Plan, writer: ResultsWriter) -> None:
     """Fly every case not finished yet, each saved as it ends."""
+    limits = LapLimits(max_excursion_m=args.max_excursion,
+                       max_steps=lap_steps(args.max_lap_time))
     world = World(p.track, args.horizon, args.safe_set_points, p.plant, args.mpc_lead,
-                  args.model)
-    options = RunOptions(laps=args.laps, settings=p.settings,
-                         limits=LapLimits(max_excursion_m=args.max_excursion),
+                  args.model, lap_limits=limits)
+    options = RunOptions(laps=args.laps, settings=p.settings, limits=limits,
                          budget_ms=args.budget_ms, solve_limit_s=args.solve_timeout,
                          on_failure=args.on_failure, safe_set_from=args.safe_set_from,
                          input_bounds=input_range(args.model, p.plant))
-    progress = RunProgress(args.quiet)
+    slots = args.jobs if args.jobs > 1 and not args.in_process else 1
+    progress = RunProgress(args.quiet, slots=slots)
     todo = _todo(args, p.cases, writer.finished, options, p.replays)
     _fly(args, world, todo, progress, _CaseDone(args, writer, progress, p.replays))
 
@@ -198,6 +201,7 @@ class _CaseDone:
             laps = None if record is not None else REPLAY_LAPS  # as _todo asked
             run.recorder.save(self.args.out / plan.trace_name, _case_meta(run.entry, laps))
         self.writer.add(run.entry, run.rows, run.traces)
+        self.progress.finished(case)
         self.progress.say(_case_line(run.entry))
         if run.recorder is not None and record is not None:
             self.progress.say(f"recorded {len(run.recorder.updates)} QPs in {record}")
@@ -264,7 +268,8 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
         writer.meta.setdefault("resumed", []).append(metadata([], {})["start_time"])
         return writer
     check_fresh(args.out, args.overwrite, replay_files())
-    meta = {**metadata(["qpbench", *argv], p.versions), "threads": 1, "track": track,
+    meta = {**metadata(["qpbench", *argv], p.versions, builds(list(p.versions))),
+            "threads": 1, "track": track,
             "inputs": {**run_inputs(track, args.track, _track_file(args.track)),
                        "plant_file": None if args.plant_file is None
                        else str(Path(args.plant_file).resolve())},
@@ -272,6 +277,7 @@ def _writer(args: argparse.Namespace, argv: list[str], p: Plan) -> ResultsWriter
             "world": {"horizon": args.horizon, "safe_set_points": args.safe_set_points,
                       "mpc_lead_m": args.mpc_lead, "model": args.model},
             "solve_timeout_s": None if args.in_process else args.solve_timeout,
+            "limits": {"max_excursion_m": args.max_excursion, "max_lap_s": args.max_lap_time},
             "plant": _plant_meta(args, p)}
     writer = ResultsWriter(args.out, meta, SOLVES_COLUMNS)
     writer.save()

@@ -65,7 +65,8 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 
 
 KEPT = {"run": "finished cases are saved", "sweep": "finished cases are saved",
-        "tradeoff": "finished cases are saved", "replay": "finished turns are saved",
+        "tradeoff": "finished cases are saved", "budget": "finished cases are saved",
+        "replay": "finished turns are saved",
         "optimal": "no lap is written"}
 """What an interrupted command keeps, as its one line says (the others keep nothing new)."""
 

@@ -7,7 +7,7 @@ file's tilt, tilt rate and thrust range), and the LQR lap that starts LMPC is fl
 its inputs clipped into them (:class:`~qpbench.control.lqr.SaturatedLQR`).
 
 Also the QP formulations of MPC and LMPC with the paper's settings (NOTES) in both
-constraint forms (README, The constraint forms), so every case of an experiment is built
+constraint forms (docs/constraints.md), so every case of an experiment is built
 the same way: ``paper``, the authors' QP to the letter, and ``safe``, exact penalties, a
 tube 0.5 m inside the true one and LMPC's cost in steps of lap time.
 """
@@ -49,7 +49,7 @@ from qpbench.world.drone import (
     DroneModel,
 )
 from qpbench.world.plant import NonlinearPlant
-from qpbench.world.sim import LapResult, Plant, fly_lap
+from qpbench.world.sim import LapLimits, LapResult, Plant, fly_lap
 from qpbench.world.track import Track
 from qpbench.world.waypoints import Waypoints
 
@@ -63,13 +63,13 @@ COST_UNIT = GAMMA_SS * DT
 """The safe form's LMPC cost unit: one step of lap time (500 in the paper's units)."""
 RHO_MPC = 2e5
 """The safe form's exact track penalty of MPC, per metre of MPC's cost: on every QP of
-PIQP's MPC lap the optimum kept to the rows wherever they could hold (README)."""
+PIQP's MPC lap the optimum kept to the rows wherever they could hold (docs/constraints.md)."""
 RHO_LMPC = 1e3
 """The safe form's exact track penalty of LMPC, steps of lap time per metre: the largest
-that any QP of PIQP's five LMPC laps needed to be exact (README, The constraint forms)."""
+that any QP of PIQP's five LMPC laps needed to be exact (docs/constraints.md)."""
 W_MU_LMPC = 20.0
 """The safe form's cap on LMPC's marginal terminal cost, steps per unit of state: the 99th
-percentile of the hard terminal rows' multipliers (README)."""
+percentile of the hard terminal rows' multipliers (docs/constraints.md)."""
 Q_MU_STEPS = Q_MU_LMPC / COST_UNIT
 """The paper's terminal weight in steps: below its cap the safe form's Huber term is the
 paper's quadratic one."""
@@ -167,8 +167,12 @@ class World:
     def __init__(
         self, track: Track, horizon: int = HORIZON, safe_set_points: int = SAFE_SET_POINTS,
         plant: Plant | None = None, mpc_lead: float = MPC_LEAD_M, model: str = "affine",
+        lap_limits: LapLimits | None = None,
     ) -> None:
         """The world of ``track``; its laps are flown on ``plant``, the model when None.
+
+        ``lap_limits`` end the LQR lap that every case shares as they end the cases' own
+        laps (the run's ``RunOptions.limits``); the defaults when None.
 
         MPC's target sits ``mpc_lead`` metres ahead of the drone along the centreline.
         MPC and LMPC predict with ``model``: ``affine``, the paper's, or ``ltv``, the
@@ -182,6 +186,7 @@ class World:
         if not (math.isfinite(mpc_lead) and mpc_lead > 0):
             raise ConfigError(f"MPC's lead must be a positive number of metres, got {mpc_lead}")
         self.mpc_lead = mpc_lead
+        self.lap_limits = LapLimits() if lap_limits is None else lap_limits
         self.track = track
         self.model = DroneModel.paper()
         self.waypoints = Waypoints(track)
@@ -216,7 +221,7 @@ class World:
     def lqr_lap(self) -> LapResult:
         """The LQR lap, flown on past the finish for a full safe set."""
         return fly_lap(self.model, self.waypoints, self.lqr_controller(),
-                       extra_steps=self.K + self.N, plant=self.plant)
+                       extra_steps=self.K + self.N, limits=self.lap_limits, plant=self.plant)
 
     def horizon(self, slack: TrackSlack) -> Horizon:
         """The shared horizon with these track rows; its stages vary in the ``ltv`` model."""

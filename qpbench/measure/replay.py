@@ -40,8 +40,9 @@ from qpbench.measure.stats import collector_paused
 from qpbench.measure.trace import Trace, load_trace
 from qpbench.results.files import metadata
 from qpbench.results.outdir import Claim, claim
-from qpbench.solvers import SolveResult, Status, backend_class, make_backend
-from qpbench.solvers.forms import replay_form, with_form
+from qpbench.solvers import SolveResult, Status, backend_class, builds, make_backend
+from qpbench.solvers import versions as solver_versions
+from qpbench.solvers.forms import build_form, replay_form, with_form
 from qpbench.untrusted import shown
 
 REFERENCE_SOLVERS = ("piqp", "clarabel")
@@ -93,12 +94,16 @@ def _u0(trace: Trace, z: np.ndarray) -> np.ndarray:
 
 def replay(
     trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
-    settings: dict[str, Any] | None = None, repeats: int = 2,
+    settings: dict[str, Any] | None = None, repeats: int = 2, form: str | None = None,
 ) -> tuple[list[ReplayRow], dict[str, Any]]:
-    """Replay ``trace`` with one backend ``repeats`` times; return its rows and summary."""
+    """Replay ``trace`` with one backend ``repeats`` times; return its rows and summary.
+
+    ``form`` names the QP form the backend is handed (default: the replay's own choice,
+    :func:`~qpbench.solvers.forms.replay_form`).
+    """
     rows: list[ReplayRow] = []
     for repeat in range(repeats):
-        rows.extend(replay_pass(trace, ref, solver, mode, profile, settings, repeat))
+        rows.extend(replay_pass(trace, ref, solver, mode, profile, settings, repeat, form))
     return rows, summarise(rows, repeats)
 
 
@@ -107,11 +112,12 @@ class ReplayPass:
 
     def __init__(
         self, trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
-        settings: dict[str, Any] | None, repeat: int,
+        settings: dict[str, Any] | None, repeat: int, form_name: str | None = None,
     ) -> None:
         self.trace, self.ref, self.repeat = trace, ref, repeat
         self.qp = trace.qp()
-        form = replay_form(backend_class(solver).capabilities.forms, self.qp)
+        form = replay_form(backend_class(solver).capabilities.forms, self.qp) \
+            if form_name is None else build_form(form_name, self.qp)
         native = make_backend(solver, form.qp, mode=mode, profile=profile, settings=settings,
                               form=form.name)
         self.backend = with_form(native, form)  # the sparse form: the backend itself
@@ -139,11 +145,11 @@ class ReplayPass:
 
 def replay_pass(
     trace: Trace, ref: Reference, solver: str, mode: str, profile: str,
-    settings: dict[str, Any] | None, repeat: int,
+    settings: dict[str, Any] | None, repeat: int, form: str | None = None,
 ) -> list[ReplayRow]:
     """Solve every QP of ``trace`` once with a fresh backend, a row each."""
     with collector_paused():
-        return ReplayPass(trace, ref, solver, mode, profile, settings, repeat).solve(
+        return ReplayPass(trace, ref, solver, mode, profile, settings, repeat, form).solve(
             range(len(trace)))
 
 
@@ -186,11 +192,12 @@ def run_replay(
     The files are ``out/{stem}.json`` and ``out/{stem}.csv``.
     """
     trace = load_trace(trace_path)
-    versions = {name: backend_class(name).version() for name in solvers}
+    versions = solver_versions(solvers)
     for name, values in settings.items():
         backend_class(name).check_settings(values)
     with nullcontext() if claimed else _claim(out, overwrite, stem):
-        meta = {**metadata(["qpbench", *argv], versions), "threads": 1, "trace": trace.case,
+        meta = {**metadata(["qpbench", *argv], versions, builds(solvers)), "threads": 1,
+                "trace": trace.case,
                 "qps": len(trace), "repeats": repeats, "step_cost": trace.step_cost,
                 "sizes": problem_sizes(trace)}
         _replay_all(trace, out, meta, list(itertools.product(solvers, modes, profiles)),

@@ -39,17 +39,25 @@ from qpbench.run.wire import WorkerFailure, decode_run, encode_failure, encode_r
 from qpbench.untrusted import shown
 from qpbench.world.track_file import load_track
 
+WORLDS_KEPT = 8
+"""The worlds each worker process keeps (and their LQR laps), the most recent first."""
 
-@lru_cache(maxsize=8)
+
+@lru_cache(maxsize=WORLDS_KEPT)
 def _world(track: str, horizon: int, safe_set_points: int, mpc_lead: float) -> World:
     """One world per (track, N, K_SS, MPC's lead) in each worker process."""
     return World(load_track(track), horizon, safe_set_points, mpc_lead=mpc_lead)
 
 
+def world_key(point: Point) -> tuple[str, int, int, float]:
+    """What makes a point's world: its track, N, K_SS and MPC's lead."""
+    lead = MPC_LEAD_M if point.mpc_lead is None else point.mpc_lead
+    return point.track, point.horizon, point.safe_set_points, lead
+
+
 def world_of(point: Point) -> World:
     """The world a point flies in, shared by this worker's points of the same world."""
-    lead = MPC_LEAD_M if point.mpc_lead is None else point.mpc_lead
-    return _world(point.track, point.horizon, point.safe_set_points, lead)
+    return _world(*world_key(point))
 
 
 def run_point(point: Point, settings: dict[str, dict[str, Any]], timeout_s: float | None = None,
@@ -188,11 +196,14 @@ def sweep_command(path: Path | None, out: Path, argv: list[str], jobs: int,
     return 0
 
 
-def _versions(points: list[Point]) -> dict[str, str]:
-    from qpbench.solvers import backend_class
+def _solvers(points: list[Point]) -> list[str]:
+    return sorted({p.case.solver for p in points if p.case.solver})
 
-    return {name: backend_class(name).version()
-            for name in sorted({p.case.solver for p in points if p.case.solver})}
+
+def _versions(points: list[Point]) -> dict[str, str]:
+    from qpbench.solvers import versions
+
+    return versions(_solvers(points))
 
 
 def _track_digests(points: list[Point]) -> dict[str, str]:
@@ -209,7 +220,10 @@ def _new_sweep(path: Path, text: str, points: list[Point], out: Path, argv: list
         raise ConfigError(f"{shown(out)} already holds a run's results: --overwrite replaces "
                           "it, --resume finishes a sweep")
     where = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local worker(s)"
-    meta = {**metadata(["qpbench", *argv], _versions(points)), "threads": 1,
+    from qpbench.solvers import builds
+
+    meta = {**metadata(["qpbench", *argv], _versions(points), builds(_solvers(points))),
+            "threads": 1,
             "track": load_track(points[0].track).as_data(),
             "sweep": {"file": str(path), "points": len(points), "ran_on": where,
                       "parallel_load": scheduler is not None or jobs > 1, "text": text,

@@ -21,7 +21,8 @@ from qpbench.untrusted import shown
 
 __all__ = [
     "MODES", "PROFILES", "Backend", "BackendInfo", "Capabilities", "SolveResult", "Status",
-    "available", "backend_class", "known", "make_backend", "register", "resolve", "unregister",
+    "available", "backend_class", "builds", "known", "make_backend", "register", "resolve",
+    "unregister", "versions",
 ]
 
 
@@ -51,13 +52,16 @@ _KNOWN = {
         BackendInfo("piqp", "qpbench.solvers.piqp_", "PIQPBackend", "pip install piqp"),
         BackendInfo("proxsuite", "qpbench.solvers.proxsuite_", "ProxsuiteBackend",
                     "pip install proxsuite"),
+        BackendInfo("qpalm", "qpbench.solvers.qpalm_", "QPALMBackend",
+                    "pip install qpalm (or, in a qpbench checkout, pip install '.[all]')"),
         BackendInfo("qpoases", "qpbench.solvers.casadi_qpoases", "QpoasesBackend",
                     "pip install casadi (or, in a qpbench checkout, pip install '.[casadi]')"),
     )
 }
 
 
-NATIVE_SOLVER = {"clarabel": "clarabel", "osqp": "osqp", "piqp": "piqp", "proxsuite": "proxqp"}
+NATIVE_SOLVER = {"clarabel": "clarabel", "osqp": "osqp", "piqp": "piqp", "proxsuite": "proxqp",
+                 "qpalm": "qpalm"}
 """Each native backend's solver name in qpsolvers, where ``qpsolvers:NAME`` is its twin
 (the same settings). DAQP's native backend takes the condensed form only and its generic
 path the sparse one, so they are not twins: ``qpsolvers:daqp`` keeps qpsolvers' own
@@ -135,6 +139,19 @@ def _generic(solver: str) -> type[Backend]:
                                  f"{install_hint(solver)}")
     twin = next((n for n, s in NATIVE_SOLVER.items() if s == solver), None)
     return generic_backend(solver, None if twin is None else backend_class(twin))
+
+
+def versions(names: list[str]) -> dict[str, str]:
+    """Each named backend's solver version (results' ``meta.solver_versions``)."""
+    return {name: backend_class(name).version() for name in names}
+
+
+def builds(names: list[str]) -> dict[str, dict[str, str]]:
+    """What each named backend's build is, where that says more than its version.
+
+    Results' ``meta.solver_builds``: HPIPM's BLASFEO target.
+    """
+    return {name: build for name in names if (build := backend_class(name).build())}
 
 
 def available() -> list[str]:
