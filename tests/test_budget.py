@@ -217,9 +217,15 @@ def _laps(out):
 
 
 @pytest.mark.slow
-def test_two_runs_give_the_same_laps_and_a_resumed_map_keeps_its_points(tmp_path, capsys):
+def test_two_runs_give_the_same_laps_and_a_resumed_map_keeps_its_points(tmp_path, capsys,
+                                                                        monkeypatch):
     pytest.importorskip("piqp")
+    import qpbench.run.budget_run as budget_run
     from qpbench.cli.main import main
+
+    # The replay timing is taken when the machine is loaded: say it is, so that the path
+    # runs on a quiet machine too (CI's) and the test does not depend on what else runs.
+    monkeypatch.setattr(budget_run, "machine_load", lambda: {"load_average": 8.0, "cores": 2})
 
     assert main([*TINY, "--out", str(tmp_path / "a")]) == 0
     assert main([*TINY, "--out", str(tmp_path / "b")]) == 0

@@ -22,8 +22,11 @@ SIGNALS = [(signal.SIGINT, 130), (signal.SIGTERM, 143)]
 
 @pytest.fixture(autouse=True)
 def _handlers_put_back():
-    """Every test leaves the process's handlers and the note as it found them."""
+    """Every test starts with Python's own SIGINT handler, as a command run from a shell
+    does (an earlier test of the session may have left another), and leaves the process's
+    handlers and the note as it found them."""
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     yield
     for signum, handler in before.items():
         signal.signal(signum, handler)
