@@ -131,7 +131,7 @@ class StagewiseForm:
         changing = self._A_position[sparse.A_changing]
         self._values_order = np.argsort(changing)
         A_changing = changing[self._values_order]
-        layout = _layout(order.stages, order.bounded.size)
+        layout = stage_layout(order.stages, order.bounded.size)
         qp = StagewiseQP(_permuted_P(sparse, self._var, self._var_inverse), sparse.q[self._var],
                          matrix, sparse.l[self._row], sparse.u[self._row], layout, A_changing,
                          stages=order.stages, bounded=order.bounded)
@@ -233,7 +233,7 @@ def _bound_rows_in_order(sparse: SparseQP, variables: np.ndarray
     return rows[order], stage_position[order]
 
 
-def _layout(stages: Stages, bound_rows: int) -> Layout:
+def stage_layout(stages: Stages, bound_rows: int) -> Layout:
     """Named blocks of the stage-wise QP: ``stage{k}`` variables, ``gap{k}``/``general{k}`` rows."""
     layout = LayoutBuilder()
     for k, (nx, nu) in enumerate(zip(stages.nx, stages.nu)):

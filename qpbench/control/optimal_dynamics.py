@@ -43,7 +43,7 @@ from qpbench.world.drone import (
     S,
     U,
 )
-from qpbench.world.plant import STEP_S, NonlinearPlant, VehicleBounds
+from qpbench.world.plant import STEP_S, NonlinearPlant, VehicleBounds, rk4
 
 Vehicle = DroneModel | NonlinearPlant
 """What a lap is flown on: the paper's affine model, or the nonlinear plant."""
@@ -174,25 +174,12 @@ class NonlinearLap:
         h = STEP_S / p.substeps
         drag = ca.DM(list(p.drag))
         for _ in range(p.substeps):
-            pos, vel = _rk4(pos, vel, forcing, drag, h)
+            pos, vel = rk4(pos, vel, forcing, drag, h)
         a, b = (ca.DM(sp.csc_matrix(m)) for m in (model.A, model.B))
         rows = ca.vertsplit(ca.mtimes(a, x) + ca.mtimes(b, u) + ca.DM(model.C))
         for axis, (row_p, row_v) in enumerate(zip(POSITION, VELOCITY)):
             rows[row_p], rows[row_v] = pos[axis], vel[axis]
         return ca.Function("plant_step", [x, u], [ca.vertcat(*rows)])
-
-
-def _rk4(pos: Any, vel: Any, forcing: Any, drag: Any, h: float) -> tuple[Any, Any]:
-    """One classical Runge-Kutta step of ``p' = v``, ``v' = forcing - D v`` (the plant's)."""
-    k1p, k1v = vel, forcing - drag * vel
-    k2p = vel + h / 2 * k1v
-    k2v = forcing - drag * k2p
-    k3p = vel + h / 2 * k2v
-    k3v = forcing - drag * k3p
-    k4p = vel + h * k3v
-    k4v = forcing - drag * k4p
-    return (pos + h / 6 * (k1p + 2 * k2p + 2 * k3p + k4p),
-            vel + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
 
 
 LapDynamics = AffineLap | NonlinearLap

@@ -32,8 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from formulations.qp import LayoutBuilder
-from formulations.stagewise import Stages, StagewiseQP
+from formulations.stagewise import Stages, StagewiseQP, stage_layout
 from qpbench.errors import Unsupported
 
 
@@ -90,7 +89,7 @@ class SoftView:
                              tuple(np.subtract(stages.ng, per_stage).tolist()))
         bound_rows = self.rows[self.rows >= stages.m]
         self.qp = StagewiseQP(P, qp.q[self.cols], A, qp.l[self._l_from], qp.u[self._u_from],
-                              _layout(self.stages, bound_rows.size),
+                              stage_layout(self.stages, bound_rows.size),
                               _changing(qp.A_changing, self._A_from), stages=self.stages,
                               bounded=new_col[qp.bounded[bound_rows - stages.m]])
         self._pair = _pair_positions(qp, s)
@@ -262,16 +261,3 @@ def _pair_positions(qp: StagewiseQP, slacks: list[Slack]) -> tuple[np.ndarray, n
 def _entry(A: sp.csc_matrix, row: int, col: int) -> float:
     column = slice(A.indptr[col], A.indptr[col + 1])
     return float(A.data[column][A.indices[column] == row][0])
-
-
-def _layout(stages: Stages, bound_rows: int):  # type: ignore[no-untyped-def]
-    """The stage-wise layout of the view (as :mod:`formulations.stagewise` names it)."""
-    layout = LayoutBuilder()
-    for k, (nx, nu) in enumerate(zip(stages.nx, stages.nu)):
-        layout.variable(f"stage{k}", 1, nx + nu)
-    for k in range(stages.N + 1):
-        if k < stages.N:
-            layout.rows(f"gap{k}", 1, stages.nx[k + 1], "equality")
-        layout.rows(f"general{k}", 1, stages.ng[k])
-    layout.rows("bounds", 1, bound_rows, "bounds")
-    return layout.build()

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -170,25 +171,11 @@ class NonlinearPlant:
         pos, vel = x[POSITION].astype(float), x[VELOCITY].astype(float)
         h = STEP_S / self.params.substeps
         for _ in range(self.params.substeps):
-            pos, vel = self._rk4(pos, vel, forcing, h)
+            pos, vel = rk4(pos, vel, forcing, np.asarray(self.params.drag), h)
         attitude = self.model.A @ x + self.model.B @ u + self.model.C
         out[:] = attitude  # the attitude rows are the model's; its translation is replaced
         out[POSITION], out[VELOCITY] = pos, vel
         return out
-
-    def _rk4(self, pos: np.ndarray, vel: np.ndarray, forcing: np.ndarray,
-             h: float) -> tuple[np.ndarray, np.ndarray]:
-        """One classical Runge-Kutta step of ``p' = v``, ``v' = forcing - D v``."""
-        drag = np.asarray(self.params.drag)
-        k1p, k1v = vel, forcing - drag * vel
-        k2p = vel + h / 2 * k1v
-        k2v = forcing - drag * k2p
-        k3p = vel + h / 2 * k2v
-        k3v = forcing - drag * k3p
-        k4p = vel + h * k3v
-        k4v = forcing - drag * k4p
-        return (pos + h / 6 * (k1p + 2 * k2p + 2 * k3p + k4p),
-                vel + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
 
     @cached_property
     def _translation(self) -> tuple[np.ndarray, np.ndarray]:
@@ -202,7 +189,7 @@ class NonlinearPlant:
         for pos, vel, forcing in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
             p, v = np.full(3, pos), np.full(3, vel)
             for _ in range(self.params.substeps):
-                p, v = self._rk4(p, v, np.full(3, forcing), h)
+                p, v = rk4(p, v, np.full(3, forcing), np.asarray(self.params.drag), h)
             columns.append(np.stack([p, v], axis=1))  # (3 axes, 2)
         M = np.stack(columns[:2], axis=2)  # (3, 2 rows, 2 columns)
         return M, columns[2]
@@ -248,3 +235,21 @@ class NonlinearPlant:
                 A[row, [row_p, row_v, S.TH1, S.TH2]] = True
                 B[row, U.THRUST] = True
         return A, B
+
+
+def rk4(pos: Any, vel: Any, forcing: Any, drag: Any, h: float) -> tuple[Any, Any]:
+    """One classical Runge-Kutta step of ``p' = v``, ``v' = forcing - D v`` over ``h``.
+
+    Written with ``+``, ``-`` and ``*`` alone, so that the same operations in the same order
+    step NumPy arrays (:meth:`NonlinearPlant.step`) and CasADi expressions (the optimal
+    lap's NLP, :mod:`qpbench.control.optimal_dynamics`), which then agree to the bit.
+    """
+    k1p, k1v = vel, forcing - drag * vel
+    k2p = vel + h / 2 * k1v
+    k2v = forcing - drag * k2p
+    k3p = vel + h / 2 * k2v
+    k3v = forcing - drag * k3p
+    k4p = vel + h * k3v
+    k4v = forcing - drag * k4p
+    return (pos + h / 6 * (k1p + 2 * k2p + 2 * k3p + k4p),
+            vel + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v))
