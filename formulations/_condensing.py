@@ -103,13 +103,24 @@ def _mat_rows_at(M: np.ndarray, v: np.ndarray, at: np.ndarray, out: np.ndarray,
 
 
 @njit(cache=True)
-def _csr_times(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, v: np.ndarray,
+def csr_row_dot(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, v: np.ndarray,
                i: int) -> float:  # pragma: no cover - compiled
     """Row ``i`` of a CSR matrix times ``v``."""
     value = 0.0
     for e in range(indptr[i], indptr[i + 1]):
         value += data[e] * v[indices[e]]
     return value
+
+
+@njit(cache=True)
+def shift_rows(k_rows: np.ndarray, Ax_indptr: np.ndarray, Ax_indices: np.ndarray,
+               Ax_data: np.ndarray, s0: np.ndarray, l: np.ndarray, u: np.ndarray,
+               l_c: np.ndarray, u_c: np.ndarray) -> None:  # pragma: no cover - compiled
+    r"""The kept rows' bounds less :math:`l - A_x s_0`, :math:`u - A_x s_0`."""
+    for r in range(k_rows.size):
+        shift = csr_row_dot(Ax_indptr, Ax_indices, Ax_data, s0, r)
+        l_c[r] = l[k_rows[r]] - shift
+        u_c[r] = u[k_rows[r]] - shift
 
 
 @njit(cache=True)
@@ -139,10 +150,7 @@ def condense_vectors(
     _mat_rows_at(Phi, l, initial_rows, s0, c)
     for i in range(x_vars.size):
         q_x[i] = q[x_vars[i]]
-    for r in range(k_rows.size):
-        shift = _csr_times(Ax_indptr, Ax_indices, Ax_data, s0, r)
-        l_c[r] = l[k_rows[r]] - shift
-        u_c[r] = u[k_rows[r]] - shift
+    shift_rows(k_rows, Ax_indptr, Ax_indices, Ax_data, s0, l, u, l_c, u_c)
     _mat_rows_at(G_Phi, l, initial_rows, q_c, G_c)
     for i in range(w_vars.size):
         q_c[i] += q[w_vars[i]]
@@ -152,7 +160,7 @@ def condense_vectors(
                 q_c[s_cols[S_indices[f]]] += S_data[f] * q_x[i]
     offset = 0.0
     for i in range(s0.size):
-        quad = _csr_times(Pxx_indptr, Pxx_indices, Pxx_data, s0, i)
+        quad = csr_row_dot(Pxx_indptr, Pxx_indices, Pxx_data, s0, i)
         offset += s0[i] * (0.5 * quad + q_x[i])
     return offset
 
@@ -207,18 +215,18 @@ def expand_condensed(
     for i in range(w_vars.size):
         z[w_vars[i]] = x[i]
     for i in range(x_vars.size):
-        r[i] = -_csr_times(Ew_indptr, Ew_indices, Ew_data, x, i) \
-            - _csr_times(L_indptr, L_indices, L_data, r, i)
+        r[i] = -csr_row_dot(Ew_indptr, Ew_indices, Ew_data, x, i) \
+            - csr_row_dot(L_indptr, L_indices, L_data, r, i)
     for i in range(x_vars.size):
         z[x_vars[i]] = s0[i] + r[i]
     if y.size == 0:
         return
     for i in range(x_vars.size):
-        r[i] = q_x[i] + _csr_times(Px_indptr, Px_indices, Px_data, z, i)
+        r[i] = q_x[i] + csr_row_dot(Px_indptr, Px_indices, Px_data, z, i)
     for k in range(k_rows.size):
         y_out[k_rows[k]] = y[k]
         for e in range(Ax_indptr[k], Ax_indptr[k + 1]):
             r[Ax_indices[e]] += Ax_data[e] * y[k]
     for i in range(r.size - 1, -1, -1):
-        nu[i] = -r[i] - _csr_times(U_indptr, U_indices, U_data, nu, i)
+        nu[i] = -r[i] - csr_row_dot(U_indptr, U_indices, U_data, nu, i)
         y_out[e_rows[i]] = nu[i]

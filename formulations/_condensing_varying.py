@@ -22,6 +22,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from formulations._condensing import csr_row_dot, shift_rows
+
 
 class PredictionArrays(NamedTuple):
     """The eliminated rows' maps and values, the leading arguments of :func:`predict`.
@@ -136,16 +138,6 @@ class StageVectorArrays(NamedTuple):
 
 
 @njit(cache=True)
-def _csr_dot(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, v: np.ndarray,
-             i: int) -> float:  # pragma: no cover - compiled
-    """Row ``i`` of a CSR matrix times ``v``."""
-    value = 0.0
-    for e in range(indptr[i], indptr[i + 1]):
-        value += data[e] * v[indices[e]]
-    return value
-
-
-@njit(cache=True)
 def _condensed_vectors(
     k_rows: np.ndarray, w_vars: np.ndarray, x_vars: np.ndarray, s_cols: np.ndarray,
     S_indptr: np.ndarray, S_indices: np.ndarray, S_data: np.ndarray, s0: np.ndarray,
@@ -162,16 +154,13 @@ def _condensed_vectors(
     where ``g`` is zero skipped, as all of LMPC's are); the constant
     :math:`\tfrac12 s_0^\top P_{xx} s_0 + q_x^\top s_0`.
     """
-    for r in range(k_rows.size):
-        shift = _csr_dot(Ax_indptr, Ax_indices, Ax_data, s0, r)
-        l_c[r] = l[k_rows[r]] - shift
-        u_c[r] = u[k_rows[r]] - shift
+    shift_rows(k_rows, Ax_indptr, Ax_indices, Ax_data, s0, l, u, l_c, u_c)
     for i in range(w_vars.size):
         q_c[i] = q[w_vars[i]]
     offset = 0.0
     for i in range(x_vars.size):
         q_x[i] = q[x_vars[i]]
-        quad = _csr_dot(Pxx_indptr, Pxx_indices, Pxx_data, s0, i)
+        quad = csr_row_dot(Pxx_indptr, Pxx_indices, Pxx_data, s0, i)
         offset += s0[i] * (0.5 * quad + q_x[i])
         g[i] = quad + q_x[i]
         if g[i] != 0.0:
