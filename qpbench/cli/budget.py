@@ -139,10 +139,7 @@ def _grid(args: argparse.Namespace) -> tuple[Path, BudgetSpec, dict[str, dict[st
             raise UsageError(f"--{name.replace('_', '-')} needs a value, got '--'")
     if args.resume is None:
         return args.out or OUT, spec_of(args), opt.settings(args.set or [])
-    given = [f"--{k.replace('_', '-')}" for k in GRID if getattr(args, k) not in (None, False)]
-    if given:
-        raise UsageError(f"--resume DIR takes no grid option (got {', '.join(given)}): "
-                         "the map goes on with its own")
+    opt.no_grid_options(args, GRID, "the map")
     return (args.resume, *stored_spec(args.resume))
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from qpbench.errors import UsageError
@@ -144,3 +144,11 @@ def settings(pairs: list[str]) -> dict[str, dict[str, Any]]:
         out[solver] = cls.coerce_settings(values)
         cls.check_settings(out[solver])
     return out
+
+
+def no_grid_options(args: argparse.Namespace, grid: Iterable[str], what: str) -> None:
+    """Refuse a grid option beside ``--resume DIR``: ``what`` goes on with its own grid."""
+    given = [f"--{k.replace('_', '-')}" for k in grid if getattr(args, k) not in (None, False)]
+    if given:
+        raise UsageError(f"--resume DIR takes no grid option (got {', '.join(given)}): "
+                         f"{what} goes on with its own")

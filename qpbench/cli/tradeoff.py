@@ -167,10 +167,7 @@ def _grid(args: argparse.Namespace) -> tuple[Path, TradeoffSpec, dict[str, dict[
         settings = opt.settings(args.set or [])
         check_settings(settings)
         return args.out or OUT, spec_of(args), settings
-    given = [f"--{k.replace('_', '-')}" for k in GRID if getattr(args, k) not in (None, False)]
-    if given:
-        raise UsageError(f"--resume DIR takes no grid option (got {', '.join(given)}): "
-                         "the tradeoff goes on with its own")
+    opt.no_grid_options(args, GRID, "the tradeoff")
     return (args.resume, *stored_spec(args.resume))
 
 
