@@ -14,7 +14,7 @@ from typing import Any
 
 from qpbench.report.budget_answers import REPLAY, Entry, timing_of
 from qpbench.report.figures import blank_figure, save_figure
-from qpbench.report.palette import DASHES, solver_colour
+from qpbench.report.palette import line_styles
 from qpbench.report.tradeoff_figures import finish_axes, front_of
 from qpbench.results.budget_rule import closed_loop_ms, group_of, ranked
 from qpbench.results.laps import flown_last_lap
@@ -29,26 +29,10 @@ def lap_vs_p99(cases: list[Entry], laps: int, budget_ms: float, source: str,
     for entry in cases:
         if entry.get("solver"):
             groups.setdefault(group_of(entry), []).append(entry)
-    lines_of: dict[str, int] = {}
+    styles = line_styles("/".join(key) for key in groups)  # a solver's colour, a dash a form
     for key, entries in groups.items():
-        color = solver_colour(key[0])  # the solver's colour; its forms differ by dash
-        dash = DASHES[lines_of.get(key[0], 0) % len(DASHES)]
-        lines_of[key[0]] = lines_of.get(key[0], 0) + 1
-        counted = ranked(entries, laps)
-        closed = [(closed_loop_ms(e, "p99"), flown_last_lap(e, laps)) for e in counted]
-        closed_pts = [(x, y) for x, y in closed if x is not None and y is not None]
-        front = front_of(closed_pts)
-        if front:
-            ax.plot([x for x, _ in front], [y for _, y in front], drawstyle="steps-post",
-                    color=color, ls=dash, lw=1.3, label="/".join(key))
-            ax.scatter([x for x, _ in closed_pts], [y for _, y in closed_pts], s=16,
-                       color=color, alpha=0.6)
-        judged = [(t.p99_ms, flown_last_lap(e, laps)) for e in counted
-                  if (t := timing_of(e, source, replays)) is not None]
-        judged_pts = [(x, y) for x, y in judged if x is not None and y is not None]
-        if source == REPLAY and judged_pts:
-            ax.scatter([x for x, _ in judged_pts], [y for _, y in judged_pts], s=40,
-                       facecolors="none", edgecolors=color)
+        _draw_group(ax, "/".join(key), styles["/".join(key)], ranked(entries, laps), laps,
+                    source, replays)
     ax.axvline(budget_ms, color="r", lw=1, ls="-", alpha=0.7)
     ax.annotate(f"budget {budget_ms:g} ms", (budget_ms, 0.98), fontsize=7, color="r",
                 xycoords=("data", "axes fraction"), ha="right", va="top", rotation=90)
@@ -62,3 +46,23 @@ def lap_vs_p99(cases: list[Entry], laps: int, budget_ms: float, source: str,
     ax.set_ylabel("last lap (s)")
     finish_axes(ax)
     return save_figure(fig, path)
+
+
+def _draw_group(ax: Any, label: str, style: tuple[str, str], counted: list[Entry], laps: int,
+                source: str, replays: dict[str, Any]) -> None:
+    """One group's counted points, the front of its closed-loop ones, and its replayed rings."""
+    color, dash = style
+    closed = [(closed_loop_ms(e, "p99"), flown_last_lap(e, laps)) for e in counted]
+    closed_pts = [(x, y) for x, y in closed if x is not None and y is not None]
+    front = front_of(closed_pts)
+    if front:
+        ax.plot([x for x, _ in front], [y for _, y in front], drawstyle="steps-post",
+                color=color, ls=dash, lw=1.3, label=label)
+        ax.scatter([x for x, _ in closed_pts], [y for _, y in closed_pts], s=16,
+                   color=color, alpha=0.6)
+    judged = [(t.p99_ms, flown_last_lap(e, laps)) for e in counted
+              if (t := timing_of(e, source, replays)) is not None]
+    judged_pts = [(x, y) for x, y in judged if x is not None and y is not None]
+    if source == REPLAY and judged_pts:
+        ax.scatter([x for x, _ in judged_pts], [y for _, y in judged_pts], s=40,
+                   facecolors="none", edgecolors=color)
